@@ -1,23 +1,32 @@
 """Images per second of one full training step (fixed batch: forward, loss, backward, optimizer, EMA).
 
 Also the share of the step spent in the task-aligned assigner and in the whole loss (assigner included),
-so that where the time goes is visible next to the throughput. Data loading is excluded.
+so that where the time goes is visible next to the throughput. Data loading is excluded. Each model and
+size is timed with both conv kernels side by side (``direct``: oneDNN for every conv; ``winograd``: the
+3x3 stride-1 convs through NNPACK, as ``gnv2 train`` does on CPU), and the ``floor`` column is the step
+time if every conv ran direct at this machine's measured sgemm peak (3x the forward conv FLOPs: forward,
+input gradient, weight gradient) with nothing else in the step.
 
     python benchmarks/train_step.py                       # yolov8s and gnv2, batch 8, imgsz 320 and 640
     python benchmarks/train_step.py --models yolov8n --sizes 160 --steps 5
 """
 
 import argparse
+import os
 import time
 
-import torch
+os.environ.setdefault("GOMP_SPINCOUNT", "10000")  # as gnv2 train does, before torch loads (see winograd.py)
 
-from gnv2.models import build_model
-from gnv2.train import loss as loss_module
-from gnv2.train.ema import ModelEMA
-from gnv2.train.loss import build_loss
-from gnv2.train.optim import build_optimizer
-from gnv2.utils.errors import UserError
+import torch  # noqa: E402
+
+from gnv2.models import build_model  # noqa: E402
+from gnv2.models.profile import profile_model  # noqa: E402
+from gnv2.models.winograd import use_winograd, winograd_available  # noqa: E402
+from gnv2.train import loss as loss_module  # noqa: E402
+from gnv2.train.ema import ModelEMA  # noqa: E402
+from gnv2.train.loss import build_loss  # noqa: E402
+from gnv2.train.optim import build_optimizer  # noqa: E402
+from gnv2.utils.errors import UserError  # noqa: E402
 
 REFERENCE_S_PER_STEP = {("yolov8s", 320): 2.7}  # reference YOLOv8 implementation, 2 cores, batch 8
 
@@ -46,9 +55,22 @@ def fixed_batch(batch, imgsz, nc, boxes_per_image=6, seed=0):
     return images, targets
 
 
-def bench(name, batch, imgsz, steps, warmup, nc=2, channels_last=False):
+def sgemm_peak_gflops(n=2048, runs=10):
+    """Achieved GFLOPS of a large float32 matrix product: what a compute-bound conv can reach here."""
+    a, b = torch.randn(n, n), torch.randn(n, n)
+    for _ in range(3):
+        a @ b
+    t = time.perf_counter()
+    for _ in range(runs):
+        a @ b
+    return 2 * n**3 * runs / (time.perf_counter() - t) / 1e9
+
+
+def bench(name, batch, imgsz, steps, warmup, nc=2, channels_last=False, kernel="direct"):
     torch.manual_seed(0)
     model = build_model(name, nc=nc).train()
+    if kernel == "winograd":
+        use_winograd(model)
     loss_fn = build_loss(model, {})
     optimizer = build_optimizer(model, "SGD", lr=0.01, momentum=0.937, weight_decay=5e-4)
     ema = ModelEMA(model)
@@ -93,23 +115,30 @@ def main():
     ap.add_argument("--steps", type=int, default=5)
     ap.add_argument("--warmup", type=int, default=2)
     ap.add_argument("--channels-last", action="store_true", help="NHWC model and batch (CPU experiment)")
+    ap.add_argument("--kernels", nargs="+", default=["direct", "winograd"], choices=["direct", "winograd"])
     args = ap.parse_args()
-    print(f"torch {torch.__version__}, {torch.get_num_threads()} threads, batch {args.batch}")
+    kernels = [k for k in args.kernels if k == "direct" or winograd_available()]
+    peak = sgemm_peak_gflops()
+    print(f"torch {torch.__version__}, {torch.get_num_threads()} threads, batch {args.batch}, "
+          f"GOMP_SPINCOUNT={os.environ.get('GOMP_SPINCOUNT')}, sgemm peak {peak:.1f} GFLOPS")
     print("s/step is wall time; cpu-s is process CPU time per step (less sensitive to a shared machine)")
-    print(f"{'model':>10} {'imgsz':>5} {'s/step':>7} {'cpu-s':>6} {'img/s':>6} {'assigner':>8} {'loss':>6} "
-          f"{'opt+ema':>7}  vs ref")
+    print(f"{'model':>10} {'imgsz':>5} {'kernel':>8} {'s/step':>7} {'cpu-s':>6} {'img/s':>6} {'assigner':>8} "
+          f"{'loss':>6} {'opt+ema':>7} {'floor':>6}  vs ref")
     for name in args.models:
         for size in args.sizes:
             try:
-                r = bench(name, args.batch, size, args.steps, args.warmup, channels_last=args.channels_last)
+                floor = 3 * profile_model(name, imgsz=size)["gflops"] * args.batch / peak
+                for kernel in kernels:
+                    r = bench(name, args.batch, size, args.steps, args.warmup, channels_last=args.channels_last,
+                              kernel=kernel)
+                    ref = REFERENCE_S_PER_STEP.get((name, size)) if args.batch == 8 else None
+                    speedup = f"{ref / r['s_per_step']:.2f}x" if ref else "-"
+                    print(f"{name:>10} {size:>5} {kernel:>8} {r['s_per_step']:7.3f} {r['cpu_s_per_step']:6.2f} "
+                          f"{r['img_per_s']:6.2f} {r['assigner']:8.1%} {r['loss']:6.1%} {r['optim_ema']:7.1%} "
+                          f"{floor:6.2f}  {speedup}", flush=True)
             except UserError as e:
                 print(f"{name:>10} skipped: {e}")
                 break
-            ref = REFERENCE_S_PER_STEP.get((name, size)) if args.batch == 8 else None
-            speedup = f"{ref / r['s_per_step']:.2f}x" if ref else "-"
-            print(f"{r['model']:>10} {size:>5} {r['s_per_step']:7.3f} {r['cpu_s_per_step']:6.2f} {r['img_per_s']:6.2f} "
-                  f"{r['assigner']:8.1%} "
-                  f"{r['loss']:6.1%} {r['optim_ema']:7.1%}  {speedup}", flush=True)
 
 
 if __name__ == "__main__":

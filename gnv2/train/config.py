@@ -95,3 +95,5 @@ def _check(cfg):
         raise ConfigError(f"imgsz must be a multiple of 32 (the largest stride), got {cfg['imgsz']}")
     if str(cfg["optimizer"]).lower() not in ("sgd", "adamw"):
         raise ConfigError(f"optimizer: {cfg['optimizer']!r} is not supported; use SGD or AdamW")
+    if str(cfg["conv_kernel"]).lower() not in ("auto", "winograd", "direct"):
+        raise ConfigError(f"conv_kernel: {cfg['conv_kernel']!r} is not supported; use auto, winograd or direct")

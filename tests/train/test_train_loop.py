@@ -79,3 +79,26 @@ def test_bad_hyper_parameters_are_config_errors(tiny_data, tmp_path):
         train("yolov8n", tiny_data, imgsz=100, out=tmp_path)
     with pytest.raises(ConfigError, match="epochs=.two. is not an int"):
         train("yolov8n", tiny_data, epochs="two", out=tmp_path)
+
+
+@pytest.mark.skipif(not trainer_module.winograd_available(), reason="this torch build has no NNPACK")
+def test_winograd_kernel_trains_deterministically_and_like_the_direct_kernel(tiny_data, tmp_path):
+    a = train("yolov8n", tiny_data, out=tmp_path, name="a", seed=3, conv_kernel="winograd", **TINY)
+    b = train("yolov8n", tiny_data, out=tmp_path, name="b", seed=3, conv_kernel="winograd", **TINY)
+    d = train("yolov8n", tiny_data, out=tmp_path, name="d", seed=3, conv_kernel="direct", **TINY)
+    assert losses(a) == losses(b)
+    assert losses(a)[0] == pytest.approx(losses(d)[0], rel=1e-2)  # Winograd rounding only
+    assert yaml.safe_load((a / "args.yaml").read_text())["conv_kernel"] == "winograd"
+
+
+def test_conv_kernel_policy(monkeypatch):
+    monkeypatch.delenv("OMP_WAIT_POLICY", raising=False)
+    monkeypatch.setenv("GOMP_SPINCOUNT", "10000")
+    available = trainer_module.winograd_available()
+    assert trainer_module.wants_winograd("auto", "cpu") is available
+    assert trainer_module.wants_winograd("direct", "cpu") is False
+    assert trainer_module.wants_winograd("winograd", "cuda") is False
+    monkeypatch.delenv("GOMP_SPINCOUNT")
+    assert trainer_module.wants_winograd("auto", "cpu") is False  # OpenMP would spin: Winograd would be slower
+    with pytest.raises(ConfigError, match="conv_kernel"):
+        train("yolov8n", "unused.yaml", conv_kernel="fft")

@@ -1,0 +1,101 @@
+"""Winograd kernels for the 3x3 stride-1 convolutions of a CPU training step.
+
+On a CPU the training step is convolution-bound: oneDNN already runs YOLOv8's convs forward and
+backward at the machine's FMA peak (about what a large sgemm reaches), so a faster step needs fewer
+multiplies, not a better schedule. NNPACK (built into PyTorch's CPU wheels) computes 3x3 stride-1
+convolutions with Winograd transforms, about 1.3-1.5x faster than direct convolution here. Such a conv
+is used for the forward pass and for the input gradient (the gradient of a 3x3 stride-1 'same' conv is
+the same conv with the kernel flipped and transposed); the weight gradient stays with oneDNN.
+
+Winograd rounds differently from direct convolution (relative error ~1e-4 on random weights, the size
+cuDNN's own Winograd training kernels make), so it is used only while training with gradients enabled:
+evaluation, validation, export and parity checks always run the direct kernel.
+
+NNPACK's thread pool and PyTorch's OpenMP pool share the cores. OpenMP threads that spin after each
+parallel region starve NNPACK's threads on a small machine, so the kernel only pays off when the
+OpenMP runtime was started with a short spin (``GOMP_SPINCOUNT`` <= 100000 or
+``OMP_WAIT_POLICY=passive``): ``gnv2 train`` and ``gnv2 ablate`` set ``GOMP_SPINCOUNT=10000`` before
+torch loads unless the variable is already set; ``winograd_pays_off()`` tells whether that holds.
+"""
+
+import os
+
+import torch
+from torch import nn
+
+SPIN_LIMIT = 100_000
+
+
+def winograd_available() -> bool:
+    """True when this torch build has NNPACK (the call also initialises it)."""
+    return bool(torch.backends.nnpack.is_available())
+
+
+def winograd_pays_off() -> bool:
+    """True when the OpenMP runtime was told to stop spinning early (see the module docstring)."""
+    if os.environ.get("OMP_WAIT_POLICY", "").lower() == "passive":
+        return True
+    spin = os.environ.get("GOMP_SPINCOUNT", "")
+    return spin.isdigit() and int(spin) <= SPIN_LIMIT
+
+
+def _nnpack_conv3x3(x, weight):
+    bias = weight.new_zeros(weight.shape[0])
+    return torch._nnpack_spatial_convolution(x.contiguous(), weight.contiguous(), bias, [1, 1], [1, 1])
+
+
+class _Winograd3x3(torch.autograd.Function):
+    """y = conv3x3(x, w), stride 1, padding 1, no bias; Winograd forward and input gradient."""
+
+    @staticmethod
+    def forward(ctx, x, weight):
+        ctx.save_for_backward(x, weight)
+        return _nnpack_conv3x3(x, weight)
+
+    @staticmethod
+    def backward(ctx, grad):
+        x, weight = ctx.saved_tensors
+        grad = grad.contiguous()
+        grad_x = grad_w = None
+        if ctx.needs_input_grad[0]:
+            grad_x = _nnpack_conv3x3(grad, weight.transpose(0, 1).flip(2, 3))
+        if ctx.needs_input_grad[1]:
+            _, grad_w, _ = torch.ops.aten.convolution_backward(
+                grad, x, weight, None, [1, 1], [1, 1], [1, 1], False, [0, 0], 1, [False, True, False])
+        return grad_x, grad_w
+
+
+class WinogradConv2d(nn.Conv2d):
+    """An ``nn.Conv2d`` (same parameters and state_dict) whose training forward runs through Winograd."""
+
+    def forward(self, x):
+        if self.training and torch.is_grad_enabled() and x.device.type == "cpu" and x.dtype == torch.float32:
+            return _Winograd3x3.apply(x, self.weight)
+        return super().forward(x)
+
+
+def winograd_eligible(conv: nn.Module) -> bool:
+    """3x3, stride 1, padding 1, no dilation, no groups, no bias, zero padding, float32 on the CPU."""
+    return (isinstance(conv, nn.Conv2d) and conv.kernel_size == (3, 3) and conv.stride == (1, 1)
+            and conv.padding == (1, 1) and conv.dilation == (1, 1) and conv.groups == 1
+            and conv.bias is None and conv.padding_mode == "zeros"
+            and conv.weight.device.type == "cpu" and conv.weight.dtype == torch.float32)
+
+
+def use_winograd(model: nn.Module, enabled: bool = True) -> int:
+    """Switch every eligible conv of ``model`` to (or back from) Winograd in place; returns how many.
+
+    The switch changes only the class of each conv, so parameters, optimizer state, state_dict keys and
+    hooks are untouched; call it before wrapping the model in DDP.
+    """
+    if enabled and not winograd_available():
+        return 0
+    n = 0
+    for module in model.modules():
+        if enabled and type(module) is nn.Conv2d and winograd_eligible(module):
+            module.__class__ = WinogradConv2d
+            n += 1
+        elif not enabled and type(module) is WinogradConv2d:
+            module.__class__ = nn.Conv2d
+            n += 1
+    return n
