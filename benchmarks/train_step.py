@@ -2,8 +2,9 @@
 
 Also the share of the step spent in the task-aligned assigner and in the whole loss (assigner included),
 so that where the time goes is visible next to the throughput. Data loading is excluded. Each model and
-size is timed with both conv kernels side by side (``direct``: oneDNN for every conv; ``winograd``: the
-3x3 stride-1 convs through NNPACK, as ``gnv2 train`` does on CPU), and the ``floor`` column is the step
+size is timed with both conv kernel sets side by side (``direct``: oneDNN for every conv; ``fast``: what
+``gnv2 train`` uses on CPU: 3x3 stride-1 convs through NNPACK's Winograd, 1xk depthwise weight gradients
+through the transposed problem; see gnv2/models/train_kernels.py), and the ``floor`` column is the step
 time if every conv ran direct at this machine's measured sgemm peak (3x the forward conv FLOPs: forward,
 input gradient, weight gradient) with nothing else in the step.
 
@@ -15,13 +16,13 @@ import argparse
 import os
 import time
 
-os.environ.setdefault("GOMP_SPINCOUNT", "10000")  # as gnv2 train does, before torch loads (see winograd.py)
+os.environ.setdefault("GOMP_SPINCOUNT", "10000")  # as gnv2 train does, before torch loads (see train_kernels.py)
 
 import torch  # noqa: E402
 
 from gnv2.models import build_model  # noqa: E402
 from gnv2.models.profile import profile_model  # noqa: E402
-from gnv2.models.winograd import use_winograd, winograd_available  # noqa: E402
+from gnv2.models.train_kernels import use_train_kernels, winograd_available  # noqa: E402
 from gnv2.train import loss as loss_module  # noqa: E402
 from gnv2.train.ema import ModelEMA  # noqa: E402
 from gnv2.train.loss import build_loss  # noqa: E402
@@ -69,8 +70,8 @@ def sgemm_peak_gflops(n=2048, runs=10):
 def bench(name, batch, imgsz, steps, warmup, nc=2, channels_last=False, kernel="direct"):
     torch.manual_seed(0)
     model = build_model(name, nc=nc).train()
-    if kernel == "winograd":
-        use_winograd(model)
+    if kernel == "fast":
+        use_train_kernels(model)
     loss_fn = build_loss(model, {})
     optimizer = build_optimizer(model, "SGD", lr=0.01, momentum=0.937, weight_decay=5e-4)
     ema = ModelEMA(model)
@@ -115,12 +116,13 @@ def main():
     ap.add_argument("--steps", type=int, default=5)
     ap.add_argument("--warmup", type=int, default=2)
     ap.add_argument("--channels-last", action="store_true", help="NHWC model and batch (CPU experiment)")
-    ap.add_argument("--kernels", nargs="+", default=["direct", "winograd"], choices=["direct", "winograd"])
+    ap.add_argument("--kernels", nargs="+", default=["direct", "fast"], choices=["direct", "fast"])
     args = ap.parse_args()
-    kernels = [k for k in args.kernels if k == "direct" or winograd_available()]
+    kernels = args.kernels
     peak = sgemm_peak_gflops()
     print(f"torch {torch.__version__}, {torch.get_num_threads()} threads, batch {args.batch}, "
-          f"GOMP_SPINCOUNT={os.environ.get('GOMP_SPINCOUNT')}, sgemm peak {peak:.1f} GFLOPS")
+          f"GOMP_SPINCOUNT={os.environ.get('GOMP_SPINCOUNT')}, NNPACK {winograd_available()}, "
+          f"sgemm peak {peak:.1f} GFLOPS")
     print("s/step is wall time; cpu-s is process CPU time per step (less sensitive to a shared machine)")
     print(f"{'model':>10} {'imgsz':>5} {'kernel':>8} {'s/step':>7} {'cpu-s':>6} {'img/s':>6} {'assigner':>8} "
           f"{'loss':>6} {'opt+ema':>7} {'floor':>6}  vs ref")

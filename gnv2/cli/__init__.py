@@ -47,7 +47,7 @@ def build_parser():
 
 
 # commands that train: OpenMP must stop spinning early for the Winograd kernels to pay off, and it
-# reads this when torch loads (see gnv2.models.winograd); a value the user set wins.
+# reads this when torch loads (see gnv2.models.train_kernels); a value the user set wins.
 TRAINING_COMMANDS = ("train", "ablate")
 
 

@@ -21,7 +21,7 @@ from tqdm import tqdm
 from gnv2.datasets import build_dataloader, load_data_config
 from gnv2.models import build_model
 from gnv2.models.io import load_weights
-from gnv2.models.winograd import use_winograd, winograd_available, winograd_pays_off
+from gnv2.models.train_kernels import use_train_kernels, winograd_available, winograd_pays_off
 from gnv2.models.zoo import model_from_config
 from gnv2.train import checkpoint as ckpt_io
 from gnv2.train import ddp
@@ -63,7 +63,7 @@ def _make_model(model, names):
 
 
 def wants_winograd(conv_kernel: str, device_type: str) -> bool:
-    """Whether 3x3 stride-1 training convs run as Winograd (see gnv2.models.winograd for why and when)."""
+    """Whether 3x3 stride-1 training convs run as Winograd (see gnv2.models.train_kernels: why and when)."""
     choice = str(conv_kernel).lower()
     if device_type != "cpu" or choice == "direct":
         return False
@@ -117,8 +117,8 @@ class Trainer:
         model = model.to(self.device).train()
         if self.cuda and self.cfg["channels_last"]:
             model = model.to(memory_format=torch.channels_last)
-        if wants_winograd(self.cfg["conv_kernel"], self.device.type):
-            use_winograd(model)
+        if self.device.type == "cpu" and str(self.cfg["conv_kernel"]).lower() != "direct":
+            use_train_kernels(model, winograd=wants_winograd(self.cfg["conv_kernel"], self.device.type))
         return model
 
     def _open_run_folder(self, resumed):

@@ -19,8 +19,9 @@ cache_dir: null        # optional dataloader cache folder
 sync_bn: false         # convert BatchNorm to SyncBatchNorm under DDP
 amp: true              # mixed precision (CUDA only)
 channels_last: true    # channels_last memory format (CUDA only)
-conv_kernel: auto      # 3x3 stride-1 training convs on CPU: winograd (NNPACK), direct (oneDNN), or auto =
-                       # winograd when NNPACK is built in and OpenMP spins briefly (gnv2 train sets that up)
+conv_kernel: auto      # CPU training convs: direct (oneDNN only); winograd (3x3 stride-1 through NNPACK, plus
+                       # the fast 1xk depthwise gradient); auto = that fast gradient, and Winograd when NNPACK
+                       # is built in and OpenMP spins briefly (gnv2 train sets that up)
 
 # --- optimisation ---
 optimizer: SGD         # SGD (momentum, Nesterov) or AdamW

@@ -1,4 +1,4 @@
-"""Winograd kernels for the 3x3 stride-1 convolutions of a CPU training step.
+"""Faster CPU kernels for the convolutions of a training step: Winograd 3x3 and row depthwise.
 
 On a CPU the training step is convolution-bound: oneDNN already runs YOLOv8's convs forward and
 backward at the machine's FMA peak (about what a large sgemm reaches), so a faster step needs fewer
@@ -16,6 +16,11 @@ parallel region starve NNPACK's threads on a small machine, so the kernel only p
 OpenMP runtime was started with a short spin (``GOMP_SPINCOUNT`` <= 100000 or
 ``OMP_WAIT_POLICY=passive``): ``gnv2 train`` and ``gnv2 ablate`` set ``GOMP_SPINCOUNT=10000`` before
 torch loads unless the variable is already set; ``winograd_pays_off()`` tells whether that holds.
+
+Row depthwise convs (1 x k, the horizontal half of GhostNetV2's DFC attention) hit a slow oneDNN path
+for their weight gradient (here 35 ms where the input gradient takes 5 ms on an 8x72x80x80 map); the
+same gradient computed as the k x 1 conv of the transposed maps takes oneDNN's fast path. That is the
+same sum in another order, so it is used whenever the fast kernels are (not only with a short spin).
 """
 
 import os
@@ -74,6 +79,49 @@ class WinogradConv2d(nn.Conv2d):
         return super().forward(x)
 
 
+class _RowDepthwise(torch.autograd.Function):
+    """Depthwise 1 x k conv, stride 1; weight gradient through the transposed (k x 1) problem."""
+
+    @staticmethod
+    def forward(ctx, x, weight, padding):
+        ctx.save_for_backward(x, weight)
+        ctx.padding = padding
+        return torch.conv2d(x, weight, None, 1, padding, 1, weight.shape[0])
+
+    @staticmethod
+    def backward(ctx, grad):
+        x, weight = ctx.saved_tensors
+        (ph, pw), c = ctx.padding, weight.shape[0]
+        grad = grad.contiguous()
+        grad_x = grad_w = None
+        if ctx.needs_input_grad[0]:
+            grad_x = torch.ops.aten.convolution_backward(
+                grad, x, weight, None, [1, 1], [ph, pw], [1, 1], False, [0, 0], c, [True, False, False])[0]
+        if ctx.needs_input_grad[1]:
+            grad_t, x_t = grad.transpose(2, 3).contiguous(), x.transpose(2, 3).contiguous()
+            grad_w = torch.ops.aten.convolution_backward(
+                grad_t, x_t, weight.transpose(2, 3), None, [1, 1], [pw, ph], [1, 1], False, [0, 0], c,
+                [False, True, False])[1].transpose(2, 3)
+        return grad_x, grad_w, None
+
+
+class RowDepthwiseConv2d(nn.Conv2d):
+    """An ``nn.Conv2d`` (1 x k depthwise) whose training backward takes oneDNN's fast k x 1 path."""
+
+    def forward(self, x):
+        if self.training and torch.is_grad_enabled() and x.device.type == "cpu":
+            return _RowDepthwise.apply(x, self.weight, self.padding)
+        return super().forward(x)
+
+
+def row_depthwise_eligible(conv: nn.Module) -> bool:
+    """1 x k (k > 1) depthwise, stride 1, no dilation, no bias, zero padding, on the CPU."""
+    return (isinstance(conv, nn.Conv2d) and conv.kernel_size[0] == 1 and conv.kernel_size[1] > 1
+            and conv.groups == conv.in_channels == conv.out_channels and conv.stride == (1, 1)
+            and conv.dilation == (1, 1) and conv.bias is None and conv.padding_mode == "zeros"
+            and isinstance(conv.padding, tuple) and conv.weight.device.type == "cpu")
+
+
 def winograd_eligible(conv: nn.Module) -> bool:
     """3x3, stride 1, padding 1, no dilation, no groups, no bias, zero padding, float32 on the CPU."""
     return (isinstance(conv, nn.Conv2d) and conv.kernel_size == (3, 3) and conv.stride == (1, 1)
@@ -82,20 +130,35 @@ def winograd_eligible(conv: nn.Module) -> bool:
             and conv.weight.device.type == "cpu" and conv.weight.dtype == torch.float32)
 
 
-def use_winograd(model: nn.Module, enabled: bool = True) -> int:
-    """Switch every eligible conv of ``model`` to (or back from) Winograd in place; returns how many.
+FAST_KERNELS = {"winograd": (WinogradConv2d, winograd_eligible),
+                "row_depthwise": (RowDepthwiseConv2d, row_depthwise_eligible)}
 
-    The switch changes only the class of each conv, so parameters, optimizer state, state_dict keys and
-    hooks are untouched; call it before wrapping the model in DDP.
+
+def use_train_kernels(model: nn.Module, winograd: bool = True, row_depthwise: bool = True) -> dict:
+    """Switch the eligible convs of ``model`` to the fast training kernels in place; {kernel: count}.
+
+    Only the class of each conv changes, so parameters, optimizer state, state_dict keys and hooks are
+    untouched; call it before wrapping the model in DDP. Winograd is skipped where NNPACK is missing.
     """
-    if enabled and not winograd_available():
-        return 0
+    wanted = {"winograd": winograd and winograd_available(), "row_depthwise": row_depthwise}
+    counts = dict.fromkeys(FAST_KERNELS, 0)
+    for module in model.modules():
+        if type(module) is not nn.Conv2d:
+            continue
+        for name, (cls, eligible) in FAST_KERNELS.items():
+            if wanted[name] and eligible(module):
+                module.__class__ = cls
+                counts[name] += 1
+                break
+    return counts
+
+
+def use_direct_kernels(model: nn.Module) -> int:
+    """Undo ``use_train_kernels``: every fast conv becomes a plain ``nn.Conv2d`` again; returns how many."""
+    fast = tuple(cls for cls, _ in FAST_KERNELS.values())
     n = 0
     for module in model.modules():
-        if enabled and type(module) is nn.Conv2d and winograd_eligible(module):
-            module.__class__ = WinogradConv2d
-            n += 1
-        elif not enabled and type(module) is WinogradConv2d:
+        if type(module) in fast:
             module.__class__ = nn.Conv2d
             n += 1
     return n
