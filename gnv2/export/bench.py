@@ -7,6 +7,7 @@ GFLOPS = the model's thop GFLOPs at that size / median seconds.
 """
 
 import json
+import re
 import tempfile
 import time
 from pathlib import Path
@@ -88,9 +89,11 @@ def bench(models, imgsz=640, formats=("torch", "onnx", "onnx-int8"), threads=Non
     x, _ = preprocess(frame, imgsz)
     runners, inputs, info = {}, {}, {}
     with tempfile.TemporaryDirectory(prefix="gnv2_bench_") as tmp:
+        stages = {}
         for spec in models:
             model = load_bench_model(spec)
             gflops = count_gflops(model, imgsz)
+            stages[str(spec)] = layer_stages(model)
             for fmt in formats:
                 key = (str(spec), fmt)
                 runners[key] = make_runner(model, fmt, imgsz, threads, tmp, calib, data)
@@ -101,8 +104,15 @@ def bench(models, imgsz=640, formats=("torch", "onnx", "onnx-int8"), threads=Non
         if profile:
             for row, (key, runner) in zip(rows, runners.items()):
                 if isinstance(runner, OnnxRunner):
-                    row["op_profile"] = op_profile(runner.path, inputs[key], threads)
+                    row["op_profile"], row["stage_profile"] = op_profile(runner.path, inputs[key], threads,
+                                                                         stages[key[0]])
     return rows
+
+
+def layer_stages(model):
+    """{layer index: 'backbone' | 'neck' | 'head'} from the model's YAML sections (head = the Detect row)."""
+    n_backbone, n_layers = len(model.yaml["backbone"]), len(model.layers)
+    return {i: "backbone" if i < n_backbone else "head" if i == n_layers - 1 else "neck" for i in range(n_layers)}
 
 
 def summarise(key, seconds, gflops, imgsz, threads):
@@ -113,8 +123,15 @@ def summarise(key, seconds, gflops, imgsz, threads):
             "gflops": round(float(gflops), 3), "achieved_gflops": round(gflops / (median / 1e3), 2)}
 
 
-def op_profile(path, x, threads, runs=10):
-    """onnxruntime's profiler: share of kernel time per op type (where the time goes), top first."""
+LAYER_NAME = re.compile(r"^/layers\.(\d+)/")
+
+
+def op_profile(path, x, threads, stages=None, runs=10):
+    """onnxruntime's profiler: kernel time per op type, top first, and per model stage.
+
+    A node is put in its stage by its exported name (``/layers.N/...``); the layout reorders that
+    onnxruntime inserts itself carry no layer name and are counted as their own stage, ``layout``.
+    """
     with tempfile.TemporaryDirectory(prefix="gnv2_prof_") as tmp:
         session = make_session(path, threads=threads, providers=["CPUExecutionProvider"],
                                profile_prefix=Path(tmp) / "ort")
@@ -122,14 +139,21 @@ def op_profile(path, x, threads, runs=10):
         for _ in range(runs):
             session.run(None, {name: x})
         events = json.loads(Path(session.end_profiling()).read_text())
-    per_op = {}
+    per_op, per_stage = {}, {}
     for e in events:
         if e.get("cat") == "Node" and e.get("name", "").endswith("_kernel_time"):
             op = e["args"]["op_name"]
             per_op[op] = per_op.get(op, 0) + e["dur"]
-    total = sum(per_op.values()) or 1
-    top = sorted(per_op.items(), key=lambda kv: -kv[1])
-    return [{"op": op, "ms": round(us / runs / 1e3, 3), "share": round(us / total, 4)} for op, us in top]
+            layer = LAYER_NAME.match(e["name"])
+            stage = (stages or {}).get(int(layer.group(1)), "other") if layer else "layout"
+            per_stage[stage] = per_stage.get(stage, 0) + e["dur"]
+    return _shares(per_op, "op", runs), _shares(per_stage, "stage", runs)
+
+
+def _shares(micros, label, runs):
+    total = sum(micros.values()) or 1
+    top = sorted(micros.items(), key=lambda kv: -kv[1])
+    return [{label: k, "ms": round(us / runs / 1e3, 3), "share": round(us / total, 4)} for k, us in top]
 
 
 def format_table(rows):
@@ -153,5 +177,6 @@ def format_profile(rows, top=8):
     for r in rows:
         if "op_profile" in r:
             ops = ", ".join(f"{p['op']} {100 * p['share']:.1f}%" for p in r["op_profile"][:top])
-            out.append(f"{r['model']} {r['format']}: {ops}")
+            stages = ", ".join(f"{p['stage']} {p['ms']:.1f} ms" for p in r["stage_profile"])
+            out.append(f"{r['model']} {r['format']}: {ops}\n    by stage: {stages}")
     return "\n".join(out)

@@ -43,5 +43,10 @@ def test_bench_cli_rows_table_and_json(tmp_path, capsys):
     assert rows[0]["gflops"] > rows[2]["gflops"] > 0  # yolov8n has more GFLOPs than yolov5n
     onnx_rows = [r for r in rows if r["format"] != "torch"]
     assert all(r["op_profile"][0]["share"] >= r["op_profile"][-1]["share"] for r in onnx_rows)
+    for r in onnx_rows:  # per stage: the same kernel time, split by the exported layer names
+        stages = {p["stage"]: p["ms"] for p in r["stage_profile"]}
+        assert {"backbone", "neck", "head"} <= set(stages) <= {"backbone", "neck", "head", "layout"}
+        assert sum(stages.values()) == pytest.approx(sum(p["ms"] for p in r["op_profile"]), rel=1e-3, abs=0.01)
     assert format_table(rows) in stdout
     assert "yolov8n onnx-int8: QLinearConv" in stdout  # where the time goes, per op type
+    assert "    by stage: " in stdout and " backbone " in stdout
