@@ -49,6 +49,12 @@ def _nnpack_conv3x3(x, weight):
     return torch._nnpack_spatial_convolution(x.contiguous(), weight.contiguous(), bias, [1, 1], [1, 1])
 
 
+def _direct_grads(grad, x, weight, mask):
+    """oneDNN's (input, weight) gradients of the 3x3 stride-1 'same' conv, only those in ``mask``."""
+    return torch.ops.aten.convolution_backward(
+        grad, x, weight, None, [1, 1], [1, 1], [1, 1], False, [0, 0], 1, mask + [False])[:2]
+
+
 class _Winograd3x3(torch.autograd.Function):
     """y = conv3x3(x, w), stride 1, padding 1, no bias; Winograd forward and input gradient."""
 
@@ -63,10 +69,12 @@ class _Winograd3x3(torch.autograd.Function):
         grad = grad.contiguous()
         grad_x = grad_w = None
         if ctx.needs_input_grad[0]:
-            grad_x = _nnpack_conv3x3(grad, weight.transpose(0, 1).flip(2, 3))
+            try:
+                grad_x = _nnpack_conv3x3(grad, weight.transpose(0, 1).flip(2, 3))
+            except RuntimeError:  # a shape NNPACK refuses: the direct input gradient
+                grad_x = _direct_grads(grad, x, weight, [True, False])[0]
         if ctx.needs_input_grad[1]:
-            _, grad_w, _ = torch.ops.aten.convolution_backward(
-                grad, x, weight, None, [1, 1], [1, 1], [1, 1], False, [0, 0], 1, [False, True, False])
+            grad_w = _direct_grads(grad, x, weight, [False, True])[1]
         return grad_x, grad_w
 
 
@@ -75,7 +83,10 @@ class WinogradConv2d(nn.Conv2d):
 
     def forward(self, x):
         if self.training and torch.is_grad_enabled() and x.device.type == "cpu" and x.dtype == torch.float32:
-            return _Winograd3x3.apply(x, self.weight)
+            try:
+                return _Winograd3x3.apply(x, self.weight)
+            except RuntimeError:  # NNPACK refuses a shape (it reports no reason): the direct conv computes it
+                pass
         return super().forward(x)
 
 

@@ -92,3 +92,38 @@ def test_training_step_is_deterministic():
         return [p.grad.clone() for p in model.parameters() if p.requires_grad]
 
     assert all(torch.equal(a, b) for a, b in zip(step(), step()))
+
+
+def test_a_shape_nnpack_refuses_falls_back_to_the_direct_conv(monkeypatch):
+    torch.manual_seed(0)
+    conv = nn.Conv2d(4, 6, 3, 1, 1, bias=False)
+    x, g = torch.randn(2, 4, 7, 7), torch.randn(2, 6, 7, 7)
+    ref = _grads(conv, x, g)
+
+    def refuse(*args):
+        raise RuntimeError("NNPACK SpatialConvolution_updateOutput failed")
+
+    monkeypatch.setattr(torch, "_nnpack_spatial_convolution", refuse)
+    conv.__class__ = WinogradConv2d
+    assert all(torch.equal(a, b) for a, b in zip(_grads(conv, x, g), ref))
+
+
+@needs_nnpack
+def test_an_input_gradient_nnpack_refuses_falls_back_to_the_direct_one(monkeypatch):
+    torch.manual_seed(0)
+    conv = nn.Conv2d(4, 6, 3, 1, 1, bias=False)
+    x, g = torch.randn(2, 4, 7, 7), torch.randn(2, 6, 7, 7)
+    ref = _grads(conv, x, g)
+    real, calls = torch._nnpack_spatial_convolution, []
+
+    def forward_only(*args):
+        calls.append(args[0].shape)
+        if len(calls) > 1:
+            raise RuntimeError("NNPACK SpatialConvolution_updateOutput failed")
+        return real(*args)
+
+    monkeypatch.setattr(torch, "_nnpack_spatial_convolution", forward_only)
+    conv.__class__ = WinogradConv2d
+    got = _grads(conv, x, g)
+    assert len(calls) == 2  # forward through NNPACK, the input gradient refused
+    assert torch.equal(got[1], ref[1]) and torch.equal(got[2], ref[2])  # both gradients from oneDNN
