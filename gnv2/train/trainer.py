@@ -118,7 +118,10 @@ class Trainer:
         if self.cuda and self.cfg["channels_last"]:
             model = model.to(memory_format=torch.channels_last)
         if self.device.type == "cpu" and str(self.cfg["conv_kernel"]).lower() != "direct":
-            use_train_kernels(model, winograd=wants_winograd(self.cfg["conv_kernel"], self.device.type))
+            counts = use_train_kernels(model, winograd=wants_winograd(self.cfg["conv_kernel"], self.device.type))
+            if self.dist.is_main and any(counts.values()):
+                tqdm.write(f"conv_kernel {self.cfg['conv_kernel']}: {counts['winograd']} convs through Winograd, "
+                           f"{counts['row_depthwise']} row-depthwise convs through the transposed gradient")
         return model
 
     def _open_run_folder(self, resumed):

@@ -102,3 +102,21 @@ def test_conv_kernel_policy(monkeypatch):
     assert trainer_module.wants_winograd("auto", "cpu") is False  # OpenMP would spin: Winograd would be slower
     with pytest.raises(ConfigError, match="conv_kernel"):
         train("yolov8n", "unused.yaml", conv_kernel="fft")
+
+
+@pytest.mark.skipif(not trainer_module.winograd_available(), reason="this torch build has no NNPACK")
+def test_train_cli_turns_winograd_on_and_says_so(tiny_data, tmp_path):
+    """`gnv2 train` sets a short OpenMP spin before torch loads, so `auto` picks Winograd, and it says so."""
+    import os
+    import subprocess
+    import sys
+
+    env = {k: v for k, v in os.environ.items() if k not in ("GOMP_SPINCOUNT", "OMP_WAIT_POLICY")}
+    flags = [f"--{'' if v is True else 'no-' if v is False else ''}{k.replace('_', '-')}"
+             + ("" if isinstance(v, bool) else f"={v}") for k, v in TINY.items()]
+    out = subprocess.run([sys.executable, "-m", "gnv2", "train", "--model", "yolov8n", "--data", str(tiny_data),
+                          "--out", str(tmp_path), *flags], env=env, capture_output=True, text=True, timeout=600)
+    assert out.returncode == 0, out.stderr[-2000:]
+    assert "conv_kernel auto: " in out.stderr + out.stdout
+    line = next(x for x in (out.stderr + out.stdout).splitlines() if x.startswith("conv_kernel auto: "))
+    assert int(line.split(": ")[1].split()[0]) > 0  # some convs run through Winograd
