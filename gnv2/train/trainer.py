@@ -62,14 +62,18 @@ def _make_model(model, names):
     return built
 
 
-def wants_winograd(conv_kernel: str, device_type: str) -> bool:
-    """Whether 3x3 stride-1 training convs run as Winograd (see gnv2.models.train_kernels: why and when)."""
+def fast_kernels_for(conv_kernel: str, device_type: str) -> dict:
+    """Which fast CPU training kernels to switch on, as keywords of ``use_train_kernels``.
+
+    See gnv2.models.train_kernels for why each helps and when Winograd pays off.
+    """
     choice = str(conv_kernel).lower()
     if device_type != "cpu" or choice == "direct":
-        return False
+        return {"winograd": False, "row_depthwise": False}
     if choice == "winograd" and not winograd_available():
         raise ConfigError("conv_kernel: winograd needs NNPACK, which this torch build lacks; use direct or auto")
-    return winograd_available() and (choice == "winograd" or winograd_pays_off())
+    return {"winograd": winograd_available() and (choice == "winograd" or winograd_pays_off()),
+            "row_depthwise": True}
 
 
 class Trainer:
@@ -117,11 +121,10 @@ class Trainer:
         model = model.to(self.device).train()
         if self.cuda and self.cfg["channels_last"]:
             model = model.to(memory_format=torch.channels_last)
-        if self.device.type == "cpu" and str(self.cfg["conv_kernel"]).lower() != "direct":
-            counts = use_train_kernels(model, winograd=wants_winograd(self.cfg["conv_kernel"], self.device.type))
-            if self.dist.is_main and any(counts.values()):
-                tqdm.write(f"conv_kernel {self.cfg['conv_kernel']}: {counts['winograd']} convs through Winograd, "
-                           f"{counts['row_depthwise']} row-depthwise convs through the transposed gradient")
+        counts = use_train_kernels(model, **fast_kernels_for(self.cfg["conv_kernel"], self.device.type))
+        if self.dist.is_main and any(counts.values()):
+            tqdm.write(f"conv_kernel {self.cfg['conv_kernel']}: {counts['winograd']} convs through Winograd, "
+                       f"{counts['row_depthwise']} row-depthwise convs through the transposed gradient")
         return model
 
     def _open_run_folder(self, resumed):

@@ -95,11 +95,12 @@ def test_conv_kernel_policy(monkeypatch):
     monkeypatch.delenv("OMP_WAIT_POLICY", raising=False)
     monkeypatch.setenv("GOMP_SPINCOUNT", "10000")
     available = trainer_module.winograd_available()
-    assert trainer_module.wants_winograd("auto", "cpu") is available
-    assert trainer_module.wants_winograd("direct", "cpu") is False
-    assert trainer_module.wants_winograd("winograd", "cuda") is False
+    choose = trainer_module.fast_kernels_for
+    assert choose("auto", "cpu") == {"winograd": available, "row_depthwise": True}
+    assert choose("direct", "cpu") == {"winograd": False, "row_depthwise": False}
+    assert choose("winograd", "cuda") == {"winograd": False, "row_depthwise": False}
     monkeypatch.delenv("GOMP_SPINCOUNT")
-    assert trainer_module.wants_winograd("auto", "cpu") is False  # OpenMP would spin: Winograd would be slower
+    assert choose("auto", "cpu") == {"winograd": False, "row_depthwise": True}  # OpenMP would spin: Winograd slower
     with pytest.raises(ConfigError, match="conv_kernel"):
         train("yolov8n", "unused.yaml", conv_kernel="fft")
 
