@@ -5,8 +5,8 @@ so that where the time goes is visible next to the throughput. Data loading is e
 size is timed with both conv kernel sets side by side (``direct``: oneDNN for every conv; ``fast``: what
 ``gnv2 train`` uses on CPU: 3x3 stride-1 convs through NNPACK's Winograd, 1xk depthwise weight gradients
 through the transposed problem; see gnv2/models/train_kernels.py), and the ``floor`` column is the step
-time if every conv ran direct at this machine's measured sgemm peak (3x the forward conv FLOPs: forward,
-input gradient, weight gradient) with nothing else in the step.
+time if the whole step were 3x the model's forward GFLOPs (thop; convs are nearly all of them: forward,
+input gradient, weight gradient) computed at this machine's measured sgemm peak with nothing else.
 
     python benchmarks/train_step.py                       # yolov8s and gnv2, batch 8, imgsz 320 and 640
     python benchmarks/train_step.py --models yolov8n --sizes 160 --steps 5
@@ -118,7 +118,6 @@ def main():
     ap.add_argument("--channels-last", action="store_true", help="NHWC model and batch (CPU experiment)")
     ap.add_argument("--kernels", nargs="+", default=["direct", "fast"], choices=["direct", "fast"])
     args = ap.parse_args()
-    kernels = args.kernels
     peak = sgemm_peak_gflops()
     print(f"torch {torch.__version__}, {torch.get_num_threads()} threads, batch {args.batch}, "
           f"GOMP_SPINCOUNT={os.environ.get('GOMP_SPINCOUNT')}, NNPACK {winograd_available()}, "
@@ -130,7 +129,7 @@ def main():
         for size in args.sizes:
             try:
                 floor = 3 * profile_model(name, imgsz=size)["gflops"] * args.batch / peak
-                for kernel in kernels:
+                for kernel in args.kernels:
                     r = bench(name, args.batch, size, args.steps, args.warmup, channels_last=args.channels_last,
                               kernel=kernel)
                     ref = REFERENCE_S_PER_STEP.get((name, size)) if args.batch == 8 else None
