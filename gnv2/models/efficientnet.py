@@ -71,9 +71,4 @@ class EfficientNet(WholeBackbone, nn.Module):
         return [self.channels[i] for i in self.taps]
 
     def forward(self, x):
-        x, out = self.stem(x), []
-        for i, stage in enumerate(self.stages):
-            x = stage(x)
-            if i in self.taps:
-                out.append(x)
-        return out
+        return self.run_tapped(x, self.stages, self.taps)

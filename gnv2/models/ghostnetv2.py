@@ -151,9 +151,4 @@ class GhostNetV2(WholeBackbone, nn.Module):
         return [self.channels[i] for i in self.taps]
 
     def forward(self, x):
-        x, out = self.stem(x), []
-        for i, block in enumerate(self.blocks):
-            x = block(x)
-            if i in self.taps:
-                out.append(x)
-        return out
+        return self.run_tapped(x, self.blocks, self.taps)

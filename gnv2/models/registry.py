@@ -99,3 +99,12 @@ class WholeBackbone:
             raise ValueError(f"{cls.__name__} takes the RGB image (use it as the first row)")
         m = cls(*args)
         return m, list(m.tap_channels)
+
+    def run_tapped(self, x, blocks, taps=None):
+        """``self.stem``, then ``blocks`` in turn; the outputs of those whose index is in ``taps`` (None: all)."""
+        x, out = self.stem(x), []
+        for i, block in enumerate(blocks):
+            x = block(x)
+            if taps is None or i in taps:
+                out.append(x)
+        return out

@@ -94,8 +94,4 @@ class VanillaNet(WholeBackbone, nn.Module):
         return list(self.channels)
 
     def forward(self, x):
-        x, out = self.stem(x), []
-        for stage in self.stages:
-            x = stage(x)
-            out.append(x)
-        return out
+        return self.run_tapped(x, self.stages)
