@@ -66,9 +66,5 @@ class EfficientNet(WholeBackbone, nn.Module):
         self.stages = nn.ModuleList(stages)
         self.taps = tuple(taps)
 
-    @property
-    def tap_channels(self):
-        return [self.channels[i] for i in self.taps]
-
     def forward(self, x):
-        return self.run_tapped(x, self.stages, self.taps)
+        return self.run_tapped(x, self.stages)

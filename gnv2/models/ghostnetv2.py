@@ -146,9 +146,5 @@ class GhostNetV2(WholeBackbone, nn.Module):
         self.blocks = nn.ModuleList(blocks)
         self.taps = tuple(taps)
 
-    @property
-    def tap_channels(self):
-        return [self.channels[i] for i in self.taps]
-
     def forward(self, x):
-        return self.run_tapped(x, self.blocks, self.taps)
+        return self.run_tapped(x, self.blocks)

@@ -100,11 +100,17 @@ class WholeBackbone:
         m = cls(*args)
         return m, list(m.tap_channels)
 
-    def run_tapped(self, x, blocks, taps=None):
-        """``self.stem``, then ``blocks`` in turn; the outputs of those whose index is in ``taps`` (None: all)."""
+    taps = None  # indices of the blocks whose outputs the row returns (None: every block's)
+
+    @property
+    def tap_channels(self):
+        return list(self.channels) if self.taps is None else [self.channels[i] for i in self.taps]
+
+    def run_tapped(self, x, blocks):
+        """``self.stem``, then ``blocks`` in turn; the outputs of the tapped ones."""
         x, out = self.stem(x), []
         for i, block in enumerate(blocks):
             x = block(x)
-            if taps is None or i in taps:
+            if self.taps is None or i in self.taps:
                 out.append(x)
         return out

@@ -41,10 +41,6 @@ class TimmBackbone(WholeBackbone, nn.Module):
         all_channels = list(self.body.feature_info.channels())
         self.channels = [all_channels[i] for i in self.picks]
 
-    @property
-    def tap_channels(self):
-        return list(self.channels)
-
     def forward(self, x):
         feats = self.body(x)
         return [feats[i] for i in self.picks]

@@ -89,9 +89,5 @@ class VanillaNet(WholeBackbone, nn.Module):
         )
         self.channels = dims[1:]
 
-    @property
-    def tap_channels(self):
-        return list(self.channels)
-
     def forward(self, x):
         return self.run_tapped(x, self.stages)
