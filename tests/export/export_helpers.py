@@ -1,10 +1,12 @@
 """Shared helpers of the export tests: a tiny real ONNX "detector" whose answer is known (it finds the red
 and the green rectangle of a frame), score sharpening for NMS checks, and in-process CLI calls."""
 
+import contextlib
 import warnings
 
 import numpy as np
 import onnx
+import pytest
 import torch
 from torch import nn
 
@@ -81,17 +83,19 @@ def sharpen_scores(model, gain=10.0, shift=2.0):
     return model
 
 
+@contextlib.contextmanager
 def one_torch_thread():
     """Context for tests: one intra-op thread (2-core CI machines shared by parallel jobs thrash with more)."""
-    import contextlib
+    before = torch.get_num_threads()
+    torch.set_num_threads(1)
+    try:
+        yield
+    finally:
+        torch.set_num_threads(before)
 
-    @contextlib.contextmanager
-    def ctx():
-        before = torch.get_num_threads()
-        torch.set_num_threads(1)
-        try:
-            yield
-        finally:
-            torch.set_num_threads(before)
 
-    return ctx()
+@pytest.fixture(autouse=True, scope="module")
+def one_torch_thread_per_module():
+    """Imported into a test module, runs every test of that module on one intra-op thread."""
+    with one_torch_thread():
+        yield

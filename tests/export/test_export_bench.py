@@ -4,14 +4,8 @@ import json
 
 import pytest
 
-from export_helpers import one_torch_thread, run_cli
+from export_helpers import one_torch_thread_per_module, run_cli  # noqa: F401 (autouse fixture)
 from gnv2.export.bench import format_table, time_round_robin
-
-
-@pytest.fixture(autouse=True, scope="module")
-def _threads():
-    with one_torch_thread():
-        yield
 
 
 def test_round_robin_excludes_warmup_and_times_every_runner():

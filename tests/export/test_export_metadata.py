@@ -5,7 +5,7 @@ import json
 import pytest
 import torch
 
-from export_helpers import one_torch_thread, run_cli
+from export_helpers import one_torch_thread_per_module, run_cli  # noqa: F401 (autouse fixture)
 from gnv2 import __version__
 from gnv2.export.metadata import build_metadata, read_metadata, read_sidecar, write_sidecar
 from gnv2.export.runtime import Detector, OnnxPredictor
@@ -13,12 +13,6 @@ from gnv2.models import build_model
 from gnv2.models.io import save_weights
 
 NAMES = ["person", "cow"]
-
-
-@pytest.fixture(autouse=True, scope="module")
-def _threads():
-    with one_torch_thread():
-        yield
 
 
 @pytest.fixture(scope="module")

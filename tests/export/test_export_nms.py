@@ -7,7 +7,7 @@ import pytest
 import torch
 from torch import nn
 
-from export_helpers import one_torch_thread, run_cli, sharpen_scores
+from export_helpers import one_torch_thread_per_module, run_cli, sharpen_scores  # noqa: F401 (autouse fixture)
 from gnv2.eval.nms import postprocess
 from gnv2.export.backends import OnnxBackend
 from gnv2.export.metadata import set_onnx_metadata
@@ -16,12 +16,6 @@ from gnv2.export.onnx import export_onnx, trace_to_onnx
 from gnv2.export.onnxfile import write_onnx
 from gnv2.export.parity import compare_detections, signal_weights
 from gnv2.models import build_model
-
-
-@pytest.fixture(autouse=True, scope="module")
-def _threads():
-    with one_torch_thread():
-        yield
 
 
 class PassThrough(nn.Module):

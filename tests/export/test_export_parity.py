@@ -7,7 +7,7 @@ import os
 import pytest
 import torch
 
-from export_helpers import one_torch_thread
+from export_helpers import one_torch_thread_per_module  # noqa: F401 (autouse fixture)
 from gnv2.export.images import preprocess, sample_frames
 from gnv2.export.onnx import export_onnx
 from gnv2.export.parity import FP32_TOL, check_parity, signal_weights
@@ -22,12 +22,6 @@ def parity_models():
     if os.environ.get("GNV2_EXPORT_ALL"):
         return names
     return [n for n in names if resolve(n)[1] not in HEAVY_SCALES]
-
-
-@pytest.fixture(autouse=True, scope="module")
-def _threads():
-    with one_torch_thread():
-        yield
 
 
 @pytest.fixture(scope="module")

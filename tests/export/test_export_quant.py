@@ -4,13 +4,7 @@ import json
 
 import pytest
 
-from export_helpers import one_torch_thread, run_cli
-
-
-@pytest.fixture(autouse=True, scope="module")
-def _threads():
-    with one_torch_thread():
-        yield
+from export_helpers import one_torch_thread_per_module, run_cli  # noqa: F401 (autouse fixture)
 
 
 def val_map50(weights, data, capsys):
