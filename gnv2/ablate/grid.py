@@ -12,7 +12,7 @@ from pathlib import Path
 
 import yaml
 
-from gnv2.train.config import load_defaults
+from gnv2.utils.defaults import load_defaults
 from gnv2.utils.errors import ConfigError
 
 TABLE_KEYS = ("name", "title", "baseline", "train", "rows")

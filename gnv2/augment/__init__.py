@@ -5,7 +5,7 @@ Nothing here reads files or knows a dataset layout; ``gnv2.datasets`` feeds thes
 
 from gnv2.augment.geometry import flip_lr, flip_ud, letterbox, random_affine
 from gnv2.augment.mosaic import mosaic4
-from gnv2.augment.pipeline import DEFAULT_HYP, train_sample, val_sample
+from gnv2.augment.pipeline import resolve_hyp, train_sample, val_sample
 
-__all__ = ["DEFAULT_HYP", "flip_lr", "flip_ud", "letterbox", "mosaic4", "random_affine", "train_sample",
+__all__ = ["flip_lr", "flip_ud", "letterbox", "mosaic4", "random_affine", "resolve_hyp", "train_sample",
            "val_sample"]

@@ -37,8 +37,7 @@ def letterbox(image, boxes, size: int, pad_value: int = PAD_VALUE):
     return image, boxes.astype(np.float32), r, (float(left), float(top))
 
 
-def affine_matrix(rng, in_wh, out_wh, degrees=0.0, translate=0.1, scale=0.5, shear=0.0,
-                  perspective=0.0):
+def affine_matrix(rng, in_wh, out_wh, degrees, translate, scale, shear, perspective):
     """Draw a random 3x3 warp: centre, perspective, rotate+scale, shear, then translate into the output.
 
     Returns (M, s) where ``s`` is the drawn isotropic scale (the box filter compares areas against it).
@@ -105,8 +104,8 @@ def random_affine(image, boxes, classes, rng, out_size: int, hyp: dict):
     """Warp ``image`` (any size) to ``out_size`` square with a random affine; drop boxes that lose out."""
     h, w = image.shape[:2]
     out_wh = (out_size, out_size)
-    matrix, s = affine_matrix(rng, (w, h), out_wh, hyp.get("degrees", 0.0), hyp.get("translate", 0.1),
-                              hyp.get("scale", 0.5), hyp.get("shear", 0.0), hyp.get("perspective", 0.0))
+    matrix, s = affine_matrix(rng, (w, h), out_wh, hyp["degrees"], hyp["translate"], hyp["scale"], hyp["shear"],
+                              hyp["perspective"])
     image = warp_image(image, matrix, out_wh)
     new_boxes = warp_boxes(boxes, matrix, out_wh)
     keep = box_candidates(boxes, new_boxes, scale=s)

@@ -10,31 +10,12 @@ import numpy as np
 from gnv2.augment.color import augment_hsv, hsv_gains
 from gnv2.augment.geometry import flip_lr, flip_ud, letterbox, random_affine
 from gnv2.augment.mosaic import mosaic4, mosaic_centre
-
-# YOLOv8's augmentation defaults; a trainer's hyp dict overrides any of them (other keys are ignored).
-DEFAULT_HYP = {
-    "hsv_h": 0.015,
-    "hsv_s": 0.7,
-    "hsv_v": 0.4,
-    "degrees": 0.0,
-    "translate": 0.1,
-    "scale": 0.5,
-    "shear": 0.0,
-    "perspective": 0.0,
-    "flipud": 0.0,
-    "fliplr": 0.5,
-    "mosaic": 1.0,
-    "mixup": 0.0,
-}
+from gnv2.utils.defaults import load_defaults
 
 
 def resolve_hyp(hyp=None) -> dict:
-    """DEFAULT_HYP updated with the augmentation keys of ``hyp``."""
-    out = dict(DEFAULT_HYP)
-    for key in DEFAULT_HYP:
-        if hyp and hyp.get(key) is not None:
-            out[key] = float(hyp[key])
-    return out
+    """configs/train/default.yaml with the set (not None) entries of ``hyp`` on top."""
+    return dict(load_defaults(), **{k: v for k, v in (hyp or {}).items() if v is not None})
 
 
 def mosaic_sample(load, index, n, rng, size, hyp):

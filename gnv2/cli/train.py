@@ -5,7 +5,7 @@ import os
 
 import yaml
 
-from gnv2.train.config import load_defaults
+from gnv2.utils.defaults import load_defaults
 
 # flags with a short explanation; all other hyper-parameters get a generic help line
 _MAIN = {

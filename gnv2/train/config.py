@@ -8,13 +8,8 @@ from pathlib import Path
 
 import yaml
 
+from gnv2.utils.defaults import load_defaults
 from gnv2.utils.errors import ConfigError
-
-DEFAULT_CONFIG = Path(__file__).resolve().parents[1] / "configs" / "train" / "default.yaml"
-
-
-def load_defaults() -> dict:
-    return yaml.safe_load(DEFAULT_CONFIG.read_text())
 
 
 def _line_of(text: str, key: str):

@@ -67,7 +67,7 @@ def distribution_focal_loss(pred_dist: torch.Tensor, target: torch.Tensor) -> to
 class DetectionLoss(nn.Module):
     """v8 loss for one head output (a list of per-level maps (B, 4*reg_max + nc, H, W))."""
 
-    def __init__(self, nc, stride, reg_max=16, box=7.5, cls=0.5, dfl=1.5, topk=10, alpha=0.5, beta=6.0):
+    def __init__(self, nc, stride, reg_max=16, *, box, cls, dfl, topk, alpha, beta):
         super().__init__()
         self.nc, self.reg_max = nc, reg_max
         self.gains = (box, cls, dfl)
@@ -129,7 +129,7 @@ class DualAssignmentLoss(nn.Module):
     The one-to-one branch learns to put a single high score on each object, so its output needs no NMS.
     """
 
-    def __init__(self, nc, stride, reg_max=16, topk=10, **kw):
+    def __init__(self, nc, stride, reg_max=16, *, topk, **kw):
         super().__init__()
         self.one2many = DetectionLoss(nc, stride, reg_max, topk=topk, **kw)
         self.one2one = DetectionLoss(nc, stride, reg_max, topk=1, **kw)
@@ -140,15 +140,14 @@ class DualAssignmentLoss(nn.Module):
         return total_many + total_one, parts_many + parts_one
 
 
+def loss_settings(hyp: dict) -> dict:
+    """The loss keywords from the train settings (gains and the assigner's top-k, alpha, beta)."""
+    return dict(box=hyp["box"], cls=hyp["cls"], dfl=hyp["dfl"], topk=int(hyp["tal_topk"]), alpha=hyp["tal_alpha"],
+                beta=hyp["tal_beta"])
+
+
 def build_loss(model, hyp: dict) -> nn.Module:
     """The loss that matches ``model``'s head: dual assignment for end-to-end (YOLOv10) heads."""
     head = model.head
-    kw = dict(
-        box=hyp.get("box", 7.5),
-        cls=hyp.get("cls", 0.5),
-        dfl=hyp.get("dfl", 1.5),
-        alpha=hyp.get("tal_alpha", 0.5),
-        beta=hyp.get("tal_beta", 6.0),
-    )
     cls = DualAssignmentLoss if getattr(model, "end2end", False) else DetectionLoss
-    return cls(head.nc, head.stride, head.reg_max, topk=int(hyp.get("tal_topk", 10)), **kw)
+    return cls(head.nc, head.stride, head.reg_max, **loss_settings(hyp))

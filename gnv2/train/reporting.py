@@ -18,7 +18,7 @@ def write_final_report(run, names, val_loader, cfg, device, best=None):
     ``best`` = (metrics, records) when the final epoch's validation was the best one: then it is reused;
     otherwise best.pt is validated once more, keeping its per-image predictions for the grid.
     """
-    if cfg.get("plots", True) and run.csv.is_file():
+    if cfg["plots"] and run.csv.is_file():
         plot_results_csv(run.csv, run.dir / "results.png")
     weights = run.best if run.best.is_file() else run.last
     if val_loader is None or not weights.is_file():
@@ -34,7 +34,7 @@ def write_final_report(run, names, val_loader, cfg, device, best=None):
     summary = dict(metrics.as_dict(), weights=str(weights), epoch=int(ckpt.get("epoch", 0)),
                    fitness=float(metrics.fitness))
     atomic_write_text(run.dir / "metrics.json", json.dumps(summary, indent=2))
-    if cfg.get("plots", True):
+    if cfg["plots"]:
         save_metric_plots(metrics, run.dir)
         shown = [r for r in records[:16] if cv2.imread(r["path"]) is not None]
         if shown:

@@ -111,13 +111,13 @@ def validate_weights(weights, data, split="val", imgsz=None, batch=16, conf=0.00
     """What ``gnv2 val`` does: load, build the split's letterbox loader, evaluate, optionally write files."""
     device = torch.device(device or ("cuda" if torch.cuda.is_available() else "cpu"))
     predictor, names, trained_size, end2end = load_predictor(weights, device)
-    cfg = load_data_config(data)
-    if list(cfg["names"]) != names:
-        raise ConfigError(f"{cfg.get('yaml_file', data)}: classes {list(cfg['names'])} differ from the "
+    data_cfg = load_data_config(data)
+    if list(data_cfg["names"]) != names:
+        raise ConfigError(f"{data_cfg['yaml_file']}: classes {list(data_cfg['names'])} differ from the "
                           f"weights' classes {names} ({weights})")
-    images = cfg.get(split)
+    images = data_cfg.get(split)
     if not images:
-        raise ConfigError(f"{cfg.get('yaml_file', data)}: no '{split}' split")
+        raise ConfigError(f"{data_cfg['yaml_file']}: no '{split}' split")
     size = int(imgsz or trained_size or 640)
     loader = build_dataloader(images, names, size, batch, augment=False, hyp={}, workers=workers, shuffle=False)
     half = bool(half and device.type == "cuda" and isinstance(predictor, nn.Module))

@@ -5,7 +5,8 @@ import numpy as np
 from augment_paint_helpers import paint_boxes, random_disjoint_boxes
 
 from gnv2.augment.color import augment_hsv, hsv_gains
-from gnv2.augment.pipeline import DEFAULT_HYP, resolve_hyp, train_sample, val_sample
+from gnv2.augment.pipeline import resolve_hyp, train_sample, val_sample
+from gnv2.utils.defaults import load_defaults
 
 K = 8  # colours: 4 images x 2 boxes
 
@@ -33,9 +34,9 @@ def test_hsv_value_gain_scales_brightness_and_unit_gain_is_identity():
     assert np.all(np.abs(gains - 1) <= [0.015, 0.7, 0.4])
 
 
-def test_resolve_hyp_takes_known_keys_and_ignores_trainer_only_ones():
-    hyp = resolve_hyp({"mosaic": 0, "lr0": 0.01, "fliplr": None})
-    assert hyp["mosaic"] == 0.0 and hyp["fliplr"] == DEFAULT_HYP["fliplr"] and "lr0" not in hyp
+def test_resolve_hyp_fills_unset_keys_from_the_default_yaml():
+    hyp = resolve_hyp({"mosaic": 0, "lr0": 0.02, "fliplr": None})
+    assert hyp["mosaic"] == 0.0 and hyp["lr0"] == 0.02 and hyp["fliplr"] == load_defaults()["fliplr"] == 0.5
 
 
 def test_train_sample_is_a_function_of_its_rng_and_mosaic_mixes_four_images():

@@ -3,7 +3,7 @@
 import pytest
 
 from gnv2.cli import build_parser, main
-from gnv2.train.config import load_defaults
+from gnv2.utils.defaults import load_defaults
 
 
 def test_every_default_key_is_a_train_flag():

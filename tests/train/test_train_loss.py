@@ -6,7 +6,15 @@ from torchvision.ops import complete_box_iou_loss
 
 from gnv2.models import build_model
 from gnv2.train.iou import ciou
-from gnv2.train.loss import DetectionLoss, DualAssignmentLoss, build_loss, distribution_focal_loss, pad_targets
+from gnv2.train.loss import (DetectionLoss, DualAssignmentLoss, build_loss, distribution_focal_loss, loss_settings,
+                             pad_targets)
+from gnv2.utils.defaults import load_defaults
+
+RECIPE = loss_settings(load_defaults())  # the default gains 7.5 / 0.5 / 1.5, top-k 10, alpha 0.5, beta 6
+
+
+def v8_loss(nc, **kw):
+    return DetectionLoss(nc=nc, stride=[8, 16, 32], **dict(RECIPE, **kw))
 
 
 def test_ciou_equals_torchvision_complete_iou():
@@ -46,7 +54,7 @@ def _maps(bs, nc, size=64, strides=(8, 16, 32), seed=0):
 
 def test_loss_falls_when_fitting_maps_and_decodes_to_the_box():
     targets = torch.tensor([[0, 1, 8.0, 12.0, 40.0, 52.0], [1, 0, 20.0, 4.0, 60.0, 30.0]])
-    loss_fn = DetectionLoss(nc=2, stride=[8, 16, 32])
+    loss_fn = v8_loss(2)
     maps = [m.requires_grad_() for m in _maps(2, 2)]
     opt = torch.optim.Adam(maps, lr=0.05)
     first = None
@@ -61,7 +69,7 @@ def test_loss_falls_when_fitting_maps_and_decodes_to_the_box():
 
 
 def test_empty_targets_give_zero_box_loss_and_gradients():
-    loss_fn = DetectionLoss(nc=3, stride=[8, 16, 32])
+    loss_fn = v8_loss(3)
     maps = [m.requires_grad_() for m in _maps(2, 3)]
     total, parts = loss_fn(maps, torch.zeros(0, 6))
     total.backward()
@@ -72,8 +80,8 @@ def test_empty_targets_give_zero_box_loss_and_gradients():
 def test_total_is_per_image_sum_with_recipe_gains():
     targets = torch.tensor([[0, 0, 8.0, 8.0, 40.0, 40.0]])
     maps = _maps(3, 2)
-    base = DetectionLoss(nc=2, stride=[8, 16, 32], box=1.0, cls=1.0, dfl=1.0)
-    gained = DetectionLoss(nc=2, stride=[8, 16, 32])
+    base = v8_loss(2, box=1.0, cls=1.0, dfl=1.0)
+    gained = v8_loss(2)
     total, raw = base(maps, targets)
     total_g, parts_g = gained(maps, targets)
     torch.testing.assert_close(parts_g, raw * torch.tensor([7.5, 0.5, 1.5]))
@@ -83,10 +91,10 @@ def test_total_is_per_image_sum_with_recipe_gains():
 def test_dual_loss_is_sum_of_one_to_many_and_one_to_one():
     targets = torch.tensor([[0, 1, 8.0, 12.0, 40.0, 52.0]])
     o2m, o2o = _maps(1, 2, seed=1), _maps(1, 2, seed=2)
-    dual = DualAssignmentLoss(nc=2, stride=[8, 16, 32])
+    dual = DualAssignmentLoss(nc=2, stride=[8, 16, 32], **RECIPE)
     total, parts = dual({"one2many": o2m, "one2one": o2o}, targets)
-    t_many, p_many = DetectionLoss(nc=2, stride=[8, 16, 32], topk=10)(o2m, targets)
-    t_one, p_one = DetectionLoss(nc=2, stride=[8, 16, 32], topk=1)(o2o, targets)
+    t_many, p_many = v8_loss(2, topk=10)(o2m, targets)
+    t_one, p_one = v8_loss(2, topk=1)(o2o, targets)
     torch.testing.assert_close(total, t_many + t_one)
     torch.testing.assert_close(parts, p_many + p_one)
 
@@ -94,7 +102,7 @@ def test_dual_loss_is_sum_of_one_to_many_and_one_to_one():
 def test_build_loss_on_yolov8n_backpropagates():
     torch.manual_seed(0)
     model = build_model("yolov8n", nc=2).train()
-    loss_fn = build_loss(model, {"box": 7.5, "cls": 0.5, "dfl": 1.5})
+    loss_fn = build_loss(model, load_defaults())
     assert isinstance(loss_fn, DetectionLoss) and loss_fn.topk == 10
     targets = torch.tensor([[0, 0, 10, 10, 60, 80], [1, 1, 50, 50, 150, 120.0]])
     total, parts = loss_fn(model(torch.rand(2, 3, 160, 160)), targets)
@@ -107,7 +115,7 @@ def test_build_loss_on_yolov8n_backpropagates():
 def test_yolov10_trains_its_one_to_one_head_with_the_dual_loss():
     torch.manual_seed(0)
     model = build_model("yolov10n", nc=2).train()
-    loss_fn = build_loss(model, {})
+    loss_fn = build_loss(model, load_defaults())
     assert isinstance(loss_fn, DualAssignmentLoss)
     assert loss_fn.one2many.topk == 10 and loss_fn.one2one.topk == 1
     targets = torch.tensor([[0, 0, 10, 10, 60, 80], [1, 1, 50, 50, 150, 120.0]])

@@ -1,0 +1,16 @@
+"""The one source of every training, augmentation and validation default: configs/train/default.yaml.
+
+augment, eval and train all read their defaults here (not from gnv2.train, which they must not import),
+so no module keeps a copy of a value that could drift from the file users read.
+"""
+
+from pathlib import Path
+
+import yaml
+
+DEFAULT_CONFIG = Path(__file__).resolve().parents[1] / "configs" / "train" / "default.yaml"
+
+
+def load_defaults() -> dict:
+    """A fresh dict of configs/train/default.yaml (callers may change it)."""
+    return yaml.safe_load(DEFAULT_CONFIG.read_text())
