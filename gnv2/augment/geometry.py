@@ -7,6 +7,8 @@ at once with array maths (no per-box Python loop), so the train pipeline stays f
 import cv2
 import numpy as np
 
+from gnv2.utils.boxes import clip_boxes
+
 PAD_VALUE = 114  # the grey that YOLO users expect for padding and borders
 
 
@@ -78,16 +80,7 @@ def warp_boxes(boxes, matrix, out_wh):
     xy = (moved[:, :2] / moved[:, 2:3]).reshape(n, 8)
     xs, ys = xy[:, 0::2], xy[:, 1::2]
     out = np.stack([xs.min(1), ys.min(1), xs.max(1), ys.max(1)], 1)
-    return clip_boxes(out, out_wh).astype(np.float32)
-
-
-def clip_boxes(boxes, wh):
-    """Clip xyxy boxes to [0, w] x [0, h]."""
-    w, h = wh
-    out = boxes.copy()
-    out[:, [0, 2]] = out[:, [0, 2]].clip(0, w)
-    out[:, [1, 3]] = out[:, [1, 3]].clip(0, h)
-    return out
+    return clip_boxes(out, out_wh[::-1]).astype(np.float32)
 
 
 def box_candidates(before, after, scale=1.0, min_side=2.0, min_area_ratio=0.1, max_aspect=100.0):

@@ -6,7 +6,8 @@ images carries the boxes of 4B, which is what makes small-batch YOLO training wo
 
 import numpy as np
 
-from gnv2.augment.geometry import PAD_VALUE, clip_boxes
+from gnv2.augment.geometry import PAD_VALUE
+from gnv2.utils.boxes import clip_boxes
 
 
 def mosaic_centre(rng, size: int):

@@ -13,6 +13,7 @@ from typing import List, Optional, Union
 import numpy as np
 
 from gnv2.datasets.labels import format_label_lines, pixel_to_normalized
+from gnv2.utils.boxes import clip_boxes
 from gnv2.utils.errors import DataError, UserError
 from gnv2.utils.fileio import atomic_write_text
 
@@ -35,9 +36,7 @@ class Record:
 
 def clean_boxes(record: Record):
     """Clip boxes to the image and drop empty ones; returns (boxes, labels, n_dropped)."""
-    b = np.asarray(record.boxes, np.float64).reshape(-1, 4).copy()
-    b[:, [0, 2]] = b[:, [0, 2]].clip(0, record.width)
-    b[:, [1, 3]] = b[:, [1, 3]].clip(0, record.height)
+    b = clip_boxes(np.asarray(record.boxes, np.float64).reshape(-1, 4), (record.height, record.width))
     keep = (b[:, 2] > b[:, 0]) & (b[:, 3] > b[:, 1])
     for i in np.flatnonzero(~keep):
         LOG.warning("%s: dropped box %d (%s): empty after clipping to the %dx%d image", record.origin, i,

@@ -3,8 +3,7 @@
 ``gnv2.eval.plots`` is not imported here so that importing the evaluator does not load matplotlib.
 """
 
-from .boxes import scale_boxes
 from .metrics import DetMetrics, Evaluator
 from .nms import postprocess
 
-__all__ = ["DetMetrics", "Evaluator", "postprocess", "scale_boxes"]
+__all__ = ["DetMetrics", "Evaluator", "postprocess"]

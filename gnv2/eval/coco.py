@@ -12,7 +12,7 @@ import numpy as np
 
 from gnv2.utils.fileio import atomic_write_text
 
-from .boxes import xyxy2ltwh
+from gnv2.utils.boxes import xyxy2ltwh
 
 BBOX_DECIMALS = 3  # a thousandth of a pixel: far below labelling precision, keeps files small
 SCORE_DECIMALS = 6

@@ -10,7 +10,7 @@ import numpy as np
 import torch
 from torchvision.ops import batched_nms
 
-from .boxes import xywh2xyxy
+from gnv2.utils.boxes import xywh2xyxy
 
 
 def postprocess(

@@ -13,7 +13,7 @@ import cv2
 import numpy as np
 import torch
 
-from gnv2.eval.boxes import scale_boxes
+from gnv2.utils.boxes import scale_boxes
 from gnv2.eval.nms import postprocess
 from gnv2.export.backends import OnnxBackend, open_backend
 from gnv2.export.images import preprocess

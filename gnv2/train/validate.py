@@ -13,7 +13,7 @@ import torch.nn as nn
 from tqdm import tqdm
 
 from gnv2.datasets import build_dataloader, load_data_config
-from gnv2.eval.boxes import scale_boxes
+from gnv2.utils.boxes import scale_boxes
 from gnv2.eval.metrics import Evaluator
 from gnv2.eval.nms import postprocess
 from gnv2.eval.plots import save_metric_plots

@@ -8,7 +8,7 @@ import pytest
 import yaml
 
 from eval_coco_oracle import cocoeval, jittered_predictions
-from gnv2.eval.boxes import xywh2xyxy
+from gnv2.utils.boxes import xywh2xyxy
 from gnv2.eval.coco import assign_image_ids
 from gnv2.eval.metrics import Evaluator
 

@@ -9,7 +9,7 @@ import pytest
 import torch
 
 from gnv2.datasets import build_dataloader, load_data_config
-from gnv2.eval.boxes import xyxy2xywh
+from gnv2.utils.boxes import xyxy2xywh
 from gnv2.train.validate import evaluate
 
 pytest.importorskip("pycocotools")

@@ -5,7 +5,7 @@ import numpy as np
 import pytest
 import torch
 
-from gnv2.eval.boxes import clip_boxes, ltwh2xyxy, scale_boxes, xywh2xyxy, xyxy2ltwh, xyxy2xywh
+from gnv2.utils.boxes import clip_boxes, ltwh2xyxy, scale_boxes, xywh2xyxy, xyxy2ltwh, xyxy2xywh
 
 
 def letterbox(image, size):

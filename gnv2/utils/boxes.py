@@ -1,20 +1,29 @@
-"""Box geometry shared by NMS, metrics and the COCO writer.
+"""Box geometry shared by augmentation, NMS, metrics, the COCO writer and the deploy runtime.
 
 Conversions go through ``torchvision.ops.box_convert`` so there is one definition of each format.
 Every helper accepts a torch tensor or a numpy array and returns the same kind it was given, because
-validation hands us tensors while ONNX runners and the COCO writer work in numpy.
+validation hands us tensors while augmentation, ONNX runners and the COCO writer work in numpy. torch
+is imported only by a conversion, so the data tools (which clip numpy boxes) start without it.
 """
 
+import sys
+
 import numpy as np
-import torch
-from torchvision.ops import box_convert
 
 # torchvision's names: "xywh" is COCO's top-left + size, "cxcywh" is YOLO's centre + size.
 _TV_FORMAT = {"xyxy": "xyxy", "cxcywh": "cxcywh", "ltwh": "xywh"}
 
 
+def _is_tensor(x):
+    torch = sys.modules.get("torch")  # a tensor can only exist once torch is loaded
+    return torch is not None and isinstance(x, torch.Tensor)
+
+
 def _convert(boxes, in_fmt, out_fmt):
     """Convert the first four columns; numpy in, numpy out (the dtype is kept)."""
+    import torch
+    from torchvision.ops import box_convert
+
     if isinstance(boxes, torch.Tensor):
         return box_convert(boxes, _TV_FORMAT[in_fmt], _TV_FORMAT[out_fmt])
     arr = np.asarray(boxes)
@@ -44,7 +53,7 @@ def ltwh2xyxy(boxes):
 
 def _float_copy(boxes):
     """A copy we may write into; integer boxes are promoted because scaling makes fractions."""
-    if isinstance(boxes, torch.Tensor):
+    if _is_tensor(boxes):
         return boxes.clone() if boxes.is_floating_point() else boxes.double()
     arr = np.array(boxes, copy=True)
     return arr if np.issubdtype(arr.dtype, np.floating) else arr.astype(np.float64)
