@@ -20,7 +20,7 @@ from onnx import TensorProto, helper, numpy_helper
 
 sys.path.insert(0, str(Path(__file__).resolve().parents[1]))
 
-from gnv2.export.backends import make_session  # noqa: E402
+from gnv2.runtime.backends import make_session  # noqa: E402
 
 
 def matmul_model(int8, n=1024):

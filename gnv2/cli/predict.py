@@ -13,8 +13,8 @@ def add_arguments(p):
 
 
 def run(args):
-    from gnv2.export.predict import predict_source
-    from gnv2.export.runtime import Detector
+    from gnv2.runtime.detector import Detector
+    from gnv2.runtime.predict import predict_source
 
     detector = Detector(args.weights, conf=args.conf, iou=args.iou, max_det=args.max_det, threads=args.threads,
                         imgsz=args.imgsz)

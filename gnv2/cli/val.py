@@ -2,16 +2,20 @@
 
 import json
 
+from gnv2.utils.defaults import load_defaults
+
 
 def add_arguments(parser):
+    recipe = load_defaults()  # validation's conf / iou / max_det, the same as training's
     parser.add_argument("--weights", required=True, help="weights .pt (from training) or exported .onnx")
     parser.add_argument("--data", required=True, help="data.yaml of the dataset")
     parser.add_argument("--split", default="val", choices=["val", "test", "train"], help="split to score")
     parser.add_argument("--imgsz", type=int, default=None, help="image size (default: the training size)")
     parser.add_argument("--batch", type=int, default=16, help="batch size")
-    parser.add_argument("--conf", type=float, default=0.001, help="score threshold")
-    parser.add_argument("--iou", type=float, default=0.7, help="NMS IoU threshold")
-    parser.add_argument("--max-det", type=int, default=300, help="detections kept per image")
+    parser.add_argument("--conf", type=float, default=None, help=f"score threshold (default {recipe['conf']})")
+    parser.add_argument("--iou", type=float, default=None, help=f"NMS IoU threshold (default {recipe['iou']})")
+    parser.add_argument("--max-det", type=int, default=None,
+                        help=f"detections kept per image (default {recipe['max_det']})")
     parser.add_argument("--device", default=None, help="cpu, cuda:0 (default: cuda if available)")
     parser.add_argument("--workers", type=int, default=2, help="dataloader workers")
     parser.add_argument("--half", action="store_true", help="FP16 inference (CUDA only)")
@@ -23,7 +27,7 @@ def add_arguments(parser):
 
 
 def run(args):
-    from gnv2.train.validate import validate_weights
+    from gnv2.eval.validate import validate_weights
 
     metrics = validate_weights(args.weights, args.data, split=args.split, imgsz=args.imgsz, batch=args.batch,
                                conf=args.conf, iou=args.iou, max_det=args.max_det, device=args.device,

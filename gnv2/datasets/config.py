@@ -19,6 +19,11 @@ def is_image_file(path: Path) -> bool:
     return path.suffix.lower() in IMAGE_SUFFIXES
 
 
+def images_in(folder) -> list:
+    """The image files under ``folder`` (recursively), sorted."""
+    return sorted(f for f in Path(folder).rglob("*") if f.is_file() and is_image_file(f))
+
+
 def label_path_for(image: Path) -> Path:
     """Where the label of ``image`` lives: the usual ``images/ -> labels/`` swap, else beside the image.
 
@@ -96,7 +101,7 @@ def list_images(entry, root: Path, where: str):
         p = Path(str(item))
         p = p if p.is_absolute() else root / p
         if p.is_dir():
-            images += [f for f in p.rglob("*") if f.is_file() and is_image_file(f)]
+            images += images_in(p)
         elif p.is_file() and p.suffix.lower() == ".txt":
             images += _images_in_list_file(p, root, where)
         elif p.is_file() and is_image_file(p):

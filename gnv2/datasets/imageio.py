@@ -13,6 +13,7 @@ import cv2
 import numpy as np
 
 from gnv2.augment.geometry import PAD_VALUE
+from gnv2.utils.errors import DataError
 
 JPEG_MAGIC = b"\xff\xd8"
 PNG_MAGIC = b"\x89PNG\r\n\x1a\n"
@@ -88,6 +89,14 @@ def read_image(path, reduce: int = 1, check_complete: bool = False):
         if reason:
             raise ImageDecodeError(reason)
     return decode_image(data, reduce)
+
+
+def read_bgr(path):
+    """``read_image`` for tools that stop at an unusable image: the file and the reason in a DataError."""
+    try:
+        return read_image(path)
+    except ImageDecodeError as e:
+        raise DataError(f"{path}: {e}") from None
 
 
 def jpeg_reduce_factor(orig_hw, target: int) -> int:

@@ -1,9 +1,19 @@
-"""Evaluation: decoding head outputs (NMS / top-k), COCO-exact AP, COCO json files and figures.
+"""Evaluation: COCO-exact AP, COCO json files, figures, and ``evaluate`` / ``validate_weights`` (``gnv2 val``).
 
-``gnv2.eval.plots`` is not imported here so that importing the evaluator does not load matplotlib.
+Decoding head outputs (NMS / top-k) is the runtime's (``gnv2.runtime.nms``), which the deploy Detector
+shares. ``gnv2.eval.plots`` is not imported here so that importing the evaluator does not load matplotlib.
 """
 
-from .metrics import DetMetrics, Evaluator
-from .nms import postprocess
+from gnv2.utils.lazy import lazy_getattr
 
-__all__ = ["DetMetrics", "Evaluator", "postprocess"]
+from .metrics import DetMetrics, Evaluator, fitness
+
+_LAZY = {
+    "evaluate": ("gnv2.eval.validate", "evaluate"),
+    "validate_weights": ("gnv2.eval.validate", "validate_weights"),
+}
+
+__getattr__ = lazy_getattr(__name__, _LAZY)
+
+
+__all__ = ["DetMetrics", "Evaluator", "fitness", *_LAZY]

@@ -21,6 +21,16 @@ from .coco import assign_image_ids, write_gt_json, write_predictions_json
 from .matching import IOU_THRESHOLDS, match_greedy, pairwise_iou, update_confusion, within_class
 
 
+def fitness(metrics) -> float:
+    """The one number ``best.pt`` is chosen by: mostly mAP50-95, a little mAP50 (YOLOv8's weighting)."""
+    return 0.1 * float(metrics.map50) + 0.9 * float(metrics.map)
+
+
+def is_new_best(fit, best_fit) -> bool:
+    """The best-epoch rule: a higher fitness, or any validated epoch while every earlier one scored zero."""
+    return fit > best_fit or best_fit == 0.0
+
+
 @dataclass
 class DetMetrics:
     """Scores of one evaluation, plus the curves the plots draw. Arrays are indexed by class."""
@@ -46,8 +56,7 @@ class DetMetrics:
 
     @property
     def fitness(self):
-        """What `best.pt` is chosen by: mostly mAP50-95, a little mAP50."""
-        return 0.1 * self.map50 + 0.9 * self.map
+        return fitness(self)
 
     def as_dict(self):
         """The object `gnv2 val --json` prints: plain floats and ints only."""

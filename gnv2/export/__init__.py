@@ -1,13 +1,12 @@
-"""Export and deployment: ONNX / FP16 / INT8 / TensorRT writers, their parity checks, the deploy runtime.
+"""Export: ONNX / FP16 / INT8 / TensorRT writers and their parity checks; ``bench`` times formats side by side.
 
-``export(model, format, **opts) -> path`` writes a file and checks it against PyTorch; ``Detector`` (in
-``gnv2.export.runtime``) is what a robot's SLAM front end loads; ``bench`` times formats side by side.
+``export(model, format, **opts) -> path`` writes a file and checks it against PyTorch. What loads and runs
+the written files (``Detector``, the SLAM masks) is ``gnv2.runtime``; ``read_metadata`` reads what
+the writers put in.
 """
 
 from gnv2.export.exporter import FORMATS, export
-from gnv2.export.metadata import read_metadata
 from gnv2.export.parity import check_parity
-from gnv2.export.runtime import Detections, Detector, OnnxPredictor, dynamic_mask, filter_keypoints
+from gnv2.runtime.metadata import read_metadata
 
-__all__ = ["FORMATS", "export", "check_parity", "read_metadata", "Detector", "Detections", "OnnxPredictor",
-           "dynamic_mask", "filter_keypoints"]
+__all__ = ["FORMATS", "export", "check_parity", "read_metadata"]

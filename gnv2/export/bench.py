@@ -15,8 +15,10 @@ from pathlib import Path
 import numpy as np
 import torch
 
-from gnv2.export.backends import cpu_threads, make_session
-from gnv2.export.images import preprocess, sample_frames
+from gnv2.export.images import sample_frames
+from gnv2.runtime.backends import cpu_threads, deploy_copy, make_session
+from gnv2.runtime.detector import preprocess
+from gnv2.runtime.loader import load_model
 from gnv2.utils.errors import UserError
 
 BENCH_FORMATS = ("torch", "onnx", "onnx-fp16", "onnx-int8")
@@ -24,8 +26,6 @@ BENCH_FORMATS = ("torch", "onnx", "onnx-fp16", "onnx-int8")
 
 class TorchRunner:
     def __init__(self, model):
-        from gnv2.export.onnx import deploy_copy
-
         self.model = deploy_copy(model)
 
     def __call__(self, x):
@@ -68,13 +68,6 @@ def time_round_robin(runners, inputs, runs, warmup):
     return times
 
 
-def load_bench_model(spec):
-    """A zoo name (random weights) or a weights path (its own weights)."""
-    from gnv2.export.exporter import resolve_model
-
-    return resolve_model(spec)[0]
-
-
 def bench(models, imgsz=640, formats=("torch", "onnx", "onnx-int8"), threads=None, runs=50, warmup=5, calib=32,
           data=None, profile=False):
     """One row per (model, format): median/p90 latency in ms, GFLOPs, achieved GFLOPS, threads."""
@@ -91,7 +84,7 @@ def bench(models, imgsz=640, formats=("torch", "onnx", "onnx-int8"), threads=Non
     with tempfile.TemporaryDirectory(prefix="gnv2_bench_") as tmp:
         stages = {}
         for spec in models:
-            model = load_bench_model(spec)
+            model = load_model(spec).model  # a zoo name: random weights; a .pt: its own
             gflops = count_gflops(model, imgsz)
             stages[str(spec)] = layer_stages(model)
             for fmt in formats:

@@ -10,25 +10,12 @@ from pathlib import Path
 
 from gnv2.export.onnx import export_onnx
 from gnv2.export.parity import FP32_TOL, check_parity
+from gnv2.runtime.loader import load_model
 from gnv2.utils.errors import UserError
 
 FORMATS = ("onnx", "onnx-fp16", "onnx-int8", "engine")
 SUFFIX = {"onnx": ".onnx", "onnx-fp16": "-fp16.onnx", "onnx-int8": "-int8.onnx", "engine": ".engine"}
 NMS_PARITY_PX = 0.5  # in-graph NMS must reproduce torch postprocess boxes within half a pixel
-
-
-def resolve_model(model):
-    """(DetectionModel, weights path or None, trained imgsz or None) from a model, a .pt path or a zoo name."""
-    from gnv2.models import build_model
-    from gnv2.models.io import load_weights
-
-    if hasattr(model, "head") and hasattr(model, "names"):
-        return model, None, None
-    path = Path(str(model))
-    if path.suffix == ".pt" or path.is_file():
-        loaded, ckpt = load_weights(path)
-        return loaded, path, (ckpt.get("config") or {}).get("imgsz")
-    return build_model(str(model)), None, None  # a zoo name: random weights (benchmarks, smoke tests)
 
 
 def default_out(model, weights, fmt):
@@ -49,12 +36,12 @@ def export(model, format="onnx", imgsz=None, batch=1, dynamic=False, opset=17, n
     if int(batch) < 1:
         raise UserError(f"--batch must be >= 1, got {batch}")
     if format == "engine":
-        from gnv2.export.tensorrt import require_tensorrt
+        from gnv2.runtime.engine import require_tensorrt
 
         require_tensorrt()  # fail before any work on machines without TensorRT + CUDA
-    model, weights, trained_size = resolve_model(model)
-    imgsz = int(imgsz or trained_size or 640)
-    out = Path(out) if out else default_out(model, weights, format)
+    loaded = load_model(model)  # a zoo name or YAML: random weights (benchmarks, smoke tests)
+    model, imgsz = loaded.model, int(imgsz or loaded.imgsz or 640)
+    out = Path(out) if out else default_out(model, loaded.path, format)
     with tempfile.TemporaryDirectory(prefix="gnv2_export_") as tmp:
         fp32 = out if format == "onnx" else Path(tmp) / "fp32.onnx"
         fp32, deploy, meta = export_onnx(model, fp32, imgsz=imgsz, batch=batch, dynamic=dynamic, opset=opset,

@@ -5,9 +5,9 @@ extra dependency; it inserts the boundary casts itself (``keep_io_types``). The 
 stays FP32 (see ``gnv2.export.precision``): box coordinates in pixels do not fit FP16's spacing.
 """
 
-from gnv2.export.onnxfile import load_onnx_proto, write_onnx
-from gnv2.export.metadata import set_onnx_metadata
 from gnv2.export.precision import full_precision_nodes
+from gnv2.runtime.metadata import set_onnx_metadata
+from gnv2.runtime.onnxfile import load_onnx_proto, write_onnx
 from gnv2.utils.errors import UnsupportedError
 
 

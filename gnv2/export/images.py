@@ -1,4 +1,4 @@
-"""Frames for parity checks and INT8 calibration, and the one preprocessing every runtime shares.
+"""Frames for parity checks and INT8 calibration (``gnv2.runtime.detector.preprocess`` letterboxes them).
 
 Parity and calibration prefer real photographs: ``../shared/data/coco256`` when it is there, otherwise
 the images of the user's ``--data``, and only then synthetic frames (so an export never fails for want
@@ -7,13 +7,10 @@ of data, but says which kind it checked on).
 
 from pathlib import Path
 
-import cv2
 import numpy as np
-import torch
 
-from gnv2.augment.geometry import letterbox
-
-IMAGE_SUFFIXES = (".jpg", ".jpeg", ".png", ".bmp", ".tif", ".tiff", ".webp")
+from gnv2.datasets.config import images_in
+from gnv2.datasets.imageio import read_bgr
 
 
 def shared_coco256():
@@ -24,10 +21,6 @@ def shared_coco256():
         if images.is_dir():
             return images.resolve()
     return None
-
-
-def list_images(folder):
-    return sorted(p for p in Path(folder).rglob("*") if p.suffix.lower() in IMAGE_SUFFIXES)
 
 
 def data_images(data):
@@ -60,20 +53,11 @@ def synthetic_frames(n, shape=(480, 640), seed=0):
     return frames
 
 
-def read_bgr(path):
-    img = cv2.imread(str(path), cv2.IMREAD_COLOR)
-    if img is None:
-        from gnv2.utils.errors import DataError
-
-        raise DataError(f"{path}: not a readable image")
-    return img
-
-
 def sample_frames(n, data=None, prefer_shared=True):
     """(list of ``n`` BGR frames at most, source label): coco256, else ``data``'s images, else synthetic."""
     sources = []
     if prefer_shared and shared_coco256() is not None:
-        sources.append(("coco256", lambda: list_images(shared_coco256())))
+        sources.append(("coco256", lambda: images_in(shared_coco256())))
     if data is not None:
         sources.append((str(data), lambda: data_images(data)))
     for label, paths_of in sources:
@@ -82,14 +66,3 @@ def sample_frames(n, data=None, prefer_shared=True):
             return [read_bgr(p) for p in spread(paths, n)], label
     return synthetic_frames(n), "synthetic"
 
-
-def preprocess(frames, imgsz):
-    """Letterbox BGR frames into a float (B, 3, S, S) RGB tensor in [0, 1] and their ``ratio_pad`` list."""
-    batch, ratio_pads = [], []
-    empty = np.zeros((0, 4), np.float32)
-    for frame in frames:
-        img, _, r, pad = letterbox(frame, empty, int(imgsz))
-        batch.append(np.ascontiguousarray(img[:, :, ::-1].transpose(2, 0, 1)))
-        ratio_pads.append(((r, r), pad))
-    x = torch.from_numpy(np.stack(batch)).float().div_(255.0)
-    return x, ratio_pads

@@ -11,11 +11,12 @@ from pathlib import Path
 
 from tqdm import tqdm
 
-from gnv2.export.onnxfile import load_onnx_proto, write_onnx
-from gnv2.export.images import preprocess, sample_frames
-from gnv2.export.metadata import set_onnx_metadata
+from gnv2.export.images import sample_frames
 from gnv2.export.onnx import INPUT_NAME
 from gnv2.export.precision import full_precision_nodes
+from gnv2.runtime.detector import preprocess
+from gnv2.runtime.metadata import set_onnx_metadata
+from gnv2.runtime.onnxfile import load_onnx_proto, write_onnx
 
 DEFAULT_CALIB = 300
 

@@ -2,7 +2,7 @@
 
 The output is one (N, 7) tensor ``[batch_index, x1, y1, x2, y2, score, class]`` over the whole batch,
 sorted by score within each image, in input (letterboxed) pixels. It computes what
-``gnv2.eval.nms.postprocess(multi_label=False)`` computes: best class per anchor, score > conf,
+``gnv2.runtime.nms.postprocess(multi_label=False)`` computes: best class per anchor, score > conf,
 class-wise NMS, at most ``max_det`` per image; for end-to-end (YOLOv10) heads a top-k instead of NMS.
 """
 
@@ -64,8 +64,3 @@ class DetectionsHead(nn.Module):
                 cls[keep].to(boxes.dtype)[:, None])
         return torch.cat(cols, 1)
 
-
-def split_by_image(dets, batch):
-    """(N, 7) in-graph detections -> list of ``batch`` (n_i, 6) arrays [x1, y1, x2, y2, score, cls]."""
-    image = dets[:, 0].astype(int) if len(dets) else dets[:, 0]
-    return [dets[image == i, 1:] for i in range(batch)]

@@ -5,7 +5,6 @@ parses it. BN is folded before tracing (fewer nodes, identical maths up to float
 then folds the constant anchor/stride arithmetic of the head.
 """
 
-import copy
 import io
 import warnings
 from pathlib import Path
@@ -13,22 +12,15 @@ from pathlib import Path
 import onnx
 import torch
 
-from gnv2.export.metadata import build_metadata, set_onnx_metadata
 from gnv2.export.nms_graph import DetectionsHead
-from gnv2.export.onnxfile import write_onnx
+from gnv2.runtime.backends import deploy_copy
+from gnv2.runtime.metadata import build_metadata, set_onnx_metadata
+from gnv2.runtime.onnxfile import write_onnx
 from gnv2.utils.errors import UnsupportedError, UserError
 
 INPUT_NAME = "images"
 RAW_OUTPUT = "output0"
 NMS_OUTPUT = "detections"
-
-
-def deploy_copy(model):
-    """An FP32, eval-mode, BN-fused copy: what the exported graph computes (the caller's model is untouched)."""
-    model = copy.deepcopy(model).float().eval()
-    for p in model.parameters():
-        p.requires_grad_(False)
-    return model.fuse()
 
 
 def check_imgsz(imgsz, model):

@@ -1,7 +1,7 @@
 """Proof that an exported file computes what the PyTorch model computed, on real images.
 
 Raw exports are compared output by output (max abs difference over boxes and scores); exports with
-in-graph NMS are compared as detections against ``gnv2.eval.nms.postprocess`` on the torch output.
+in-graph NMS are compared as detections against ``gnv2.runtime.nms.postprocess`` on the torch output.
 FP32 ONNX must agree within ``FP32_TOL``. Boxes are pixel coordinates, where 1e-4 is a few float32 ulps:
 PyTorch's own FP32 answer is about that far from the exact (float64) one, so a box difference above
 ``FP32_TOL`` still passes when it is within twice PyTorch's own float32 error (the triangle inequality's
@@ -18,10 +18,10 @@ import numpy as np
 import torch
 from torch import nn
 
-from gnv2.eval.nms import postprocess
-from gnv2.export.backends import open_backend
-from gnv2.export.images import preprocess, sample_frames
-from gnv2.export.nms_graph import split_by_image
+from gnv2.export.images import sample_frames
+from gnv2.runtime.detector import preprocess
+from gnv2.runtime.loader import open_backend
+from gnv2.runtime.nms import postprocess, split_by_image
 
 FP32_TOL = 1e-4
 CONFIDENT = 0.25  # the anchors whose boxes a user would see: where FP16/INT8 box errors matter

@@ -3,12 +3,11 @@ a labelled grid of validation predictions and metrics.json (what the ablation gr
 
 import json
 
-import cv2
-
+from gnv2.datasets.imageio import ImageDecodeError, read_image
 from gnv2.eval.plots import plot_prediction_grid, plot_results_csv, save_metric_plots
-from gnv2.models.io import load_weights
+from gnv2.eval.validate import evaluate
+from gnv2.runtime.loader import load_model
 from gnv2.train.checkpoint import load_checkpoint
-from gnv2.train.validate import evaluate
 from gnv2.utils.fileio import atomic_write_text
 
 
@@ -27,7 +26,7 @@ def write_final_report(run, names, val_loader, cfg, device, best=None):
     if best is not None:
         metrics, records = best
     else:
-        model, _ = load_weights(weights)
+        model = load_model(weights).model
         records = []
         metrics = evaluate(model.to(device), val_loader, names, conf=cfg["conf"], iou=cfg["iou"],
                            max_det=cfg["max_det"], end2end=model.end2end, records=records)
@@ -36,9 +35,14 @@ def write_final_report(run, names, val_loader, cfg, device, best=None):
     atomic_write_text(run.dir / "metrics.json", json.dumps(summary, indent=2))
     if cfg["plots"]:
         save_metric_plots(metrics, run.dir)
-        shown = [r for r in records[:16] if cv2.imread(r["path"]) is not None]
+        shown = []
+        for r in records[:16]:
+            try:
+                shown.append((read_image(r["path"]), r["pred"]))
+            except ImageDecodeError:  # the file changed since validation read it: leave it out of the grid
+                continue
         if shown:
-            images = [cv2.imread(r["path"]) for r in shown]
-            plot_prediction_grid(images, [r["pred"] for r in shown], names, run.dir / "val_predictions.jpg")
+            images, preds = zip(*shown)
+            plot_prediction_grid(list(images), list(preds), names, run.dir / "val_predictions.jpg")
     print(f"best weights {weights} (epoch {summary['epoch']}):\n{metrics.table()}")
     return metrics

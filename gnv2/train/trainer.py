@@ -19,8 +19,7 @@ import torch
 from tqdm import tqdm
 
 from gnv2.datasets import build_dataloader, load_data_config
-from gnv2.models import build_model
-from gnv2.models.io import load_weights
+from gnv2.eval.validate import evaluate
 from gnv2.models.train_kernels import use_train_kernels, winograd_available, winograd_pays_off
 from gnv2.models.zoo import model_from_config
 from gnv2.train import checkpoint as ckpt_io
@@ -30,8 +29,8 @@ from gnv2.train.loss import build_loss
 from gnv2.train.optim import (accumulation_steps, apply_warmup, build_optimizer, build_scheduler, lr_lambda,
                               scaled_weight_decay, warmup_iters)
 from gnv2.train.records import RunFolder, next_run_dir
+from gnv2.runtime.loader import load_model
 from gnv2.train.reporting import write_final_report
-from gnv2.train.validate import evaluate
 from gnv2.utils.errors import ConfigError, UserError
 
 
@@ -46,20 +45,6 @@ def init_seeds(seed: int, deterministic: bool):
     if deterministic and torch.cuda.is_available():
         torch.backends.cudnn.deterministic = True
         torch.backends.cudnn.benchmark = False
-
-
-def _make_model(model, names):
-    """A DetectionModel for ``names`` from a zoo name / YAML, a weights file (fine-tune) or a module."""
-    if isinstance(model, torch.nn.Module):
-        built = model
-    elif str(model).endswith(".pt"):
-        built, _ = load_weights(model)
-    else:
-        return build_model(model, nc=len(names), names=names)
-    if built.nc != len(names):
-        raise ConfigError(f"model has {built.nc} classes but the data has {len(names)}: {names}")
-    built.names = list(names)
-    return built
 
 
 def fast_kernels_for(conv_kernel: str, device_type: str) -> dict:
@@ -117,7 +102,7 @@ class Trainer:
             model = model_from_config(json.loads(resumed["model_cfg"]), names=self.names,
                                       model_name=resumed.get("model_name"))
         else:
-            model = _make_model(self.model_arg, self.names)
+            model = load_model(self.model_arg, names=self.names).model
         model = model.to(self.device).train()
         if self.cuda and self.cfg["channels_last"]:
             model = model.to(memory_format=torch.channels_last)

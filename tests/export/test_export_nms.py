@@ -1,4 +1,4 @@
-"""In-graph NMS (`gnv2 export --nms`) computes what gnv2.eval.nms.postprocess computes."""
+"""In-graph NMS (`gnv2 export --nms`) computes what gnv2.runtime.nms.postprocess computes."""
 
 import json
 
@@ -8,12 +8,12 @@ import torch
 from torch import nn
 
 from export_helpers import one_torch_thread_per_module, run_cli, sharpen_scores  # noqa: F401 (autouse fixture)
-from gnv2.eval.nms import postprocess
-from gnv2.export.backends import OnnxBackend
-from gnv2.export.metadata import set_onnx_metadata
+from gnv2.runtime.nms import postprocess
+from gnv2.runtime.backends import OnnxBackend
+from gnv2.runtime.metadata import set_onnx_metadata
 from gnv2.export.nms_graph import DetectionsHead
 from gnv2.export.onnx import export_onnx, trace_to_onnx
-from gnv2.export.onnxfile import write_onnx
+from gnv2.runtime.onnxfile import write_onnx
 from gnv2.export.parity import compare_detections, signal_weights
 from gnv2.models import build_model
 

@@ -8,7 +8,8 @@ import pytest
 import torch
 
 from export_helpers import one_torch_thread_per_module  # noqa: F401 (autouse fixture)
-from gnv2.export.images import preprocess, sample_frames
+from gnv2.export.images import sample_frames
+from gnv2.runtime.detector import preprocess
 from gnv2.export.onnx import export_onnx
 from gnv2.export.parity import FP32_TOL, check_parity, signal_weights
 from gnv2.models import build_model, list_models, resolve

@@ -16,7 +16,7 @@ def val_map50(weights, data, capsys):
 @pytest.fixture(scope="module")
 def pt_map50(trained_synth):
     """The .pt's mAP50 through the same validate_weights that `gnv2 val` calls (capsys is per test)."""
-    from gnv2.train.validate import validate_weights
+    from gnv2.eval.validate import validate_weights
 
     metrics = validate_weights(trained_synth.weights, trained_synth.data, workers=0, progress=False)
     assert metrics.map50 > 0.5, "the learning test's model should have learned the synthetic objects"

@@ -5,7 +5,6 @@ import json
 import pytest
 
 from gnv2.cli import main as gnv2_main
-from gnv2.utils.errors import UserError
 
 pycocotools = pytest.importorskip("pycocotools")
 from pycocotools.coco import COCO  # noqa: E402
@@ -56,25 +55,6 @@ def test_trained_model_matches_cocoeval(trained_synth, tmp_path, capsys):
     assert ap50 > 0.4  # a model that really detects, so agreement is not agreement on zero
     assert abs(ours["mAP50-95"] - ap) <= 0.002
     assert abs(ours["mAP50"] - ap50) <= 0.002
-
-
-def test_onnx_without_runtime_is_a_clear_error(tmp_path, monkeypatch):
-    import builtins
-
-    real_import = builtins.__import__
-
-    def no_runtime(name, *a, **k):
-        if name == "gnv2.export.runtime":
-            raise ImportError(name)
-        return real_import(name, *a, **k)
-
-    monkeypatch.setattr(builtins, "__import__", no_runtime)
-    fake = tmp_path / "m.onnx"
-    fake.write_bytes(b"not really")
-    from gnv2.train.validate import load_predictor
-
-    with pytest.raises(UserError, match="m.onnx.*OnnxPredictor"):
-        load_predictor(fake, "cpu")
 
 
 def test_onnx_export_scores_like_the_pt(trained_synth, tmp_path, capsys):

@@ -12,7 +12,8 @@ import cv2
 import numpy as np
 from tqdm import tqdm
 
-from gnv2.export.images import IMAGE_SUFFIXES, list_images, read_bgr
+from gnv2.datasets.config import IMAGE_SUFFIXES, images_in
+from gnv2.datasets.imageio import read_bgr
 from gnv2.utils.errors import DataError, UserError
 from gnv2.utils.fileio import atomic_write_text
 
@@ -92,9 +93,9 @@ def predict_source(detector, source, out):
     source, out = Path(source), Path(out)
     out.mkdir(parents=True, exist_ok=True)
     if source.is_dir():
-        paths = list_images(source)
+        paths = images_in(source)
         if not paths:
-            raise DataError(f"{source}: no images ({', '.join(IMAGE_SUFFIXES)}) in this folder")
+            raise DataError(f"{source}: no images ({', '.join(sorted(IMAGE_SUFFIXES))}) in this folder")
         return predict_images(detector, paths, out)
     if not source.is_file():
         raise UserError(f"--source {source}: no such file or folder")
@@ -102,5 +103,5 @@ def predict_source(detector, source, out):
         return predict_video(detector, source, out)
     if source.suffix.lower() in IMAGE_SUFFIXES:
         return predict_images(detector, [source], out)
-    raise UserError(f"--source {source}: not an image ({', '.join(IMAGE_SUFFIXES)}) or video "
+    raise UserError(f"--source {source}: not an image ({', '.join(sorted(IMAGE_SUFFIXES))}) or video "
                     f"({', '.join(VIDEO_SUFFIXES)})")

@@ -8,7 +8,7 @@ string-only field); a TensorRT engine has no such field, so it travels in a ``<e
 import json
 from pathlib import Path
 
-from gnv2.export.onnxfile import load_onnx_proto
+from gnv2.runtime.onnxfile import load_onnx_proto
 from gnv2.utils.errors import CheckpointError
 from gnv2.utils.fileio import atomic_write_text
 

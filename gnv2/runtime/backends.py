@@ -2,16 +2,18 @@
 
 Every backend takes a float32 (B, 3, S, S) array in [0, 1] and returns the graph's single output: the
 raw (B, 4+nc, A) predictions, or (N, 7) detections when the graph ends in NMS. ``meta`` is the export
-metadata (see ``gnv2.export.metadata``), so callers never guess names, sizes or post-processing.
+metadata (see ``gnv2.runtime.metadata``), so callers never guess names, sizes or post-processing.
 """
 
+import copy
 import os
 from pathlib import Path
 
 import numpy as np
+import torch
 
-from gnv2.export.metadata import build_metadata, parse_props
-from gnv2.export.onnxfile import check_file, first_line
+from gnv2.runtime.metadata import build_metadata, parse_props
+from gnv2.runtime.onnxfile import check_file, first_line
 from gnv2.utils.errors import CheckpointError, UserError
 
 
@@ -91,42 +93,27 @@ class OnnxBackend:
         return np.concatenate(outs)
 
 
+def deploy_copy(model):
+    """An FP32, eval-mode, BN-fused copy: what an exported graph computes (the caller's model is untouched)."""
+    model = copy.deepcopy(model).float().eval()
+    for p in model.parameters():
+        p.requires_grad_(False)
+    return model.fuse()
+
+
 class TorchBackend:
-    """A gnv2 ``.pt`` run by PyTorch (fused, eval), so ``predict`` treats weights and exports alike."""
+    """A gnv2 model run by PyTorch (fused, eval), so ``predict`` treats weights and exports alike."""
 
-    def __init__(self, path, threads=None, imgsz=None):
-        import torch
-
-        from gnv2.export.onnx import deploy_copy
-        from gnv2.models.io import load_weights
-
-        model, ckpt = load_weights(path)
-        self.path = Path(path)
-        self.model = deploy_copy(model)
+    def __init__(self, loaded, threads=None, imgsz=None):
+        self.path = loaded.path
+        self.model = deploy_copy(loaded.model)
         if threads:
             torch.set_num_threads(int(threads))
-        size = imgsz or (ckpt.get("config") or {}).get("imgsz") or 640
-        self.meta = build_metadata(model, int(size), "torch", batch=1, dynamic=True)
+        self.meta = build_metadata(loaded.model, int(imgsz or loaded.imgsz or 640), "torch", batch=1, dynamic=True)
 
     def run(self, x):
-        import torch
-
         with torch.no_grad():
             return self.model(torch.from_numpy(np.ascontiguousarray(x, dtype=np.float32))).numpy()
-
-
-def open_backend(path, threads=None, providers=None, imgsz=None):
-    """The backend for ``path`` by its suffix: .onnx, .engine (TensorRT) or .pt."""
-    suffix = Path(path).suffix.lower()
-    if suffix == ".onnx":
-        return OnnxBackend(path, threads=threads, providers=providers)
-    if suffix == ".engine":
-        from gnv2.export.tensorrt import EngineBackend
-
-        return EngineBackend(path)
-    if suffix == ".pt":
-        return TorchBackend(path, threads=threads, imgsz=imgsz)
-    raise UserError(f"{path}: unknown weights kind {suffix!r}; expected .onnx, .engine or .pt")
 
 
 def cpu_threads():
@@ -135,3 +122,28 @@ def cpu_threads():
         return len(os.sched_getaffinity(0))
     except AttributeError:
         return os.cpu_count() or 1
+
+
+class OnnxPredictor:
+    """Callable (B, 3, S, S) float tensor -> (B, 4+nc, A) tensor over a raw gnv2 ONNX export.
+
+    What ``gnv2 val --weights model.onnx`` scores with; exports with in-graph NMS are refused because
+    their output is already thresholded and cannot be scored at the validation threshold.
+    """
+
+    def __init__(self, path, threads=None, providers=None):
+        self.backend = OnnxBackend(path, threads=threads, providers=providers)
+        meta = self.backend.meta
+        if meta.get("nms"):
+            raise UserError(f"{path}: exported with --nms (its output is final detections); validate an export "
+                            f"without --nms")
+        self.meta = meta
+        self.names = list(meta["names"])
+        self.imgsz = int(meta["imgsz"][0])
+        self.stride = [int(s) for s in meta["stride"]]
+        self.end2end = bool(meta.get("end2end"))
+
+    def __call__(self, x):
+        device = x.device if isinstance(x, torch.Tensor) else torch.device("cpu")
+        arr = x.detach().float().cpu().numpy() if isinstance(x, torch.Tensor) else np.asarray(x, np.float32)
+        return torch.from_numpy(self.backend.run(arr)).to(device)

@@ -13,12 +13,13 @@ import torch.nn as nn
 from tqdm import tqdm
 
 from gnv2.datasets import build_dataloader, load_data_config
-from gnv2.utils.boxes import scale_boxes
 from gnv2.eval.metrics import Evaluator
-from gnv2.eval.nms import postprocess
 from gnv2.eval.plots import save_metric_plots
-from gnv2.models.io import load_weights
-from gnv2.utils.errors import ConfigError, UserError
+from gnv2.runtime.loader import open_predictor
+from gnv2.runtime.nms import postprocess
+from gnv2.utils.boxes import scale_boxes
+from gnv2.utils.defaults import load_defaults
+from gnv2.utils.errors import ConfigError
 
 
 def _device_of(predictor, device):
@@ -40,9 +41,9 @@ def evaluate(
     predictor,
     dataloader,
     names,
-    conf=0.001,
-    iou=0.7,
-    max_det=300,
+    conf,
+    iou,
+    max_det,
     end2end=False,
     multi_label=True,
     device=None,
@@ -51,7 +52,7 @@ def evaluate(
     records=None,
     save_json_dir=None,
 ):
-    """DetMetrics of ``predictor`` on ``dataloader`` (built with augment=False).
+    """DetMetrics of ``predictor`` on ``dataloader`` (built with augment=False), decoded at conf/iou/max_det.
 
     ``predictor`` maps a float (B, 3, S, S) tensor in [0, 1] to (B, 4+nc, A); a torch model is put in
     eval mode. ``records``, when a list, receives one dict per image (path, orig_shape, pred
@@ -87,30 +88,19 @@ def evaluate(
     return metrics
 
 
-def load_predictor(weights, device):
-    """(predictor, names, imgsz or None, end2end) for a training .pt or an exported .onnx."""
-    weights = Path(weights)
-    if weights.suffix == ".onnx":
-        try:
-            from gnv2.export.runtime import OnnxPredictor
-        except ImportError:
-            raise UserError(f"{weights}: validating .onnx needs gnv2.export.runtime.OnnxPredictor, which this "
-                            "installation does not have") from None
-        runner = OnnxPredictor(weights)
-        return runner, list(runner.names), getattr(runner, "imgsz", None), bool(getattr(runner, "end2end", False))
-    if weights.suffix != ".pt":
-        raise UserError(f"{weights}: expected a .pt or .onnx weights file")
-    model, ckpt = load_weights(weights)
-    imgsz = (ckpt.get("config") or {}).get("imgsz")
-    return model.to(device), list(model.names), imgsz, bool(model.end2end)
-
-
-def validate_weights(weights, data, split="val", imgsz=None, batch=16, conf=0.001, iou=0.7, max_det=300,
+def validate_weights(weights, data, split="val", imgsz=None, batch=16, conf=None, iou=None, max_det=None,
                      device=None, workers=2, half=False, out="runs/val", save_json=False, plots=False,
                      progress=True):
-    """What ``gnv2 val`` does: load, build the split's letterbox loader, evaluate, optionally write files."""
+    """What ``gnv2 val`` does: load, build the split's letterbox loader, evaluate, optionally write files.
+
+    ``conf``, ``iou`` and ``max_det`` left at None are those of configs/train/default.yaml.
+    """
+    recipe = load_defaults()
+    conf = recipe["conf"] if conf is None else conf
+    iou = recipe["iou"] if iou is None else iou
+    max_det = recipe["max_det"] if max_det is None else max_det
     device = torch.device(device or ("cuda" if torch.cuda.is_available() else "cpu"))
-    predictor, names, trained_size, end2end = load_predictor(weights, device)
+    predictor, names, trained_size, end2end = open_predictor(weights, device)
     data_cfg = load_data_config(data)
     if list(data_cfg["names"]) != names:
         raise ConfigError(f"{data_cfg['yaml_file']}: classes {list(data_cfg['names'])} differ from the "

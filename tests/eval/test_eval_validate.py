@@ -10,7 +10,7 @@ import torch
 
 from gnv2.datasets import build_dataloader, load_data_config
 from gnv2.utils.boxes import xyxy2xywh
-from gnv2.train.validate import evaluate
+from gnv2.eval.validate import evaluate
 
 pytest.importorskip("pycocotools")
 from pycocotools.coco import COCO  # noqa: E402
@@ -56,8 +56,8 @@ def coco_val(coco256):
 
 def test_perfect_predictions_score_one_and_map_back_to_label_files(coco_val, tmp_path):
     cfg, loader, batches = coco_val
-    m = evaluate(ScriptedPredictor(batches, cfg["nc"]), loader, cfg["names"], iou=1.0, progress=False,
-                 save_json_dir=tmp_path)
+    m = evaluate(ScriptedPredictor(batches, cfg["nc"]), loader, cfg["names"], conf=0.001, iou=1.0, max_det=300,
+                 progress=False, save_json_dir=tmp_path)
     assert m.map50 == pytest.approx(1.0) and m.map == pytest.approx(1.0)
     gt = json.loads((tmp_path / "ground_truth.json").read_text())
     by_file = {im["file_name"]: im for im in gt["images"]}
@@ -80,7 +80,7 @@ def test_perfect_predictions_score_one_and_map_back_to_label_files(coco_val, tmp
 def test_perturbed_predictions_agree_with_cocoeval(coco_val, tmp_path):
     cfg, loader, batches = coco_val
     predictor = ScriptedPredictor(batches, cfg["nc"], jitter=0.08, false_positives=True)
-    m = evaluate(predictor, loader, cfg["names"], max_det=100,
+    m = evaluate(predictor, loader, cfg["names"], conf=0.001, iou=0.7, max_det=100,
                  progress=False, save_json_dir=tmp_path)
     gt = COCO(str(tmp_path / "ground_truth.json"))
     ev = COCOeval(gt, gt.loadRes(str(tmp_path / "predictions.json")), "bbox")

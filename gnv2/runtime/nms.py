@@ -3,7 +3,8 @@
 Two decoders share one output format so that validation, export parity checks and the deploy runtime
 never care which head produced the boxes: class-wise NMS (``torchvision.ops.batched_nms``) for the
 one-to-many heads, and a plain top-k for YOLOv10's one-to-one head, which was trained to emit a
-single box per object and needs no suppression.
+single box per object and needs no suppression. Exports with the NMS in their graph emit (N, 7) rows
+for the whole batch instead; ``split_by_image`` brings those to the same per-image form.
 """
 
 import numpy as np
@@ -15,9 +16,9 @@ from gnv2.utils.boxes import xywh2xyxy
 
 def postprocess(
     preds,
-    conf=0.001,
-    iou=0.7,
-    max_det=300,
+    conf,
+    iou,
+    max_det,
     multi_label=False,
     end2end=False,
     classes=None,
@@ -102,3 +103,9 @@ def _topk_pairs(boxes, scores, conf, max_det):
 
 def _pack(boxes, score, cls):
     return torch.cat([boxes, score[:, None], cls[:, None].to(boxes.dtype)], 1)
+
+
+def split_by_image(dets, batch):
+    """(N, 7) in-graph detections -> list of ``batch`` (n_i, 6) arrays [x1, y1, x2, y2, score, cls]."""
+    image = dets[:, 0].astype(int) if len(dets) else dets[:, 0]
+    return [dets[image == i, 1:] for i in range(batch)]

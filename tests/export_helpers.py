@@ -10,7 +10,7 @@ import pytest
 import torch
 from torch import nn
 
-from gnv2.export.metadata import set_onnx_metadata
+from gnv2.runtime.metadata import set_onnx_metadata
 
 
 class ColourBoxFinder(nn.Module):

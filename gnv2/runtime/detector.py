@@ -1,0 +1,116 @@
+"""The deploy runtime a SLAM front end calls: BGR frames in, boxes in each frame's own pixels out.
+
+``Detector(path)`` loads a model file once (ONNX, TensorRT engine, or a gnv2 ``.pt``) and maps each
+BGR frame of any size to ``Detections``: letterbox, run, NMS (unless the graph ends in it), and the
+boxes mapped back through the letterbox. ``preprocess`` is that letterbox, shared with the exporters'
+parity checks and INT8 calibration so every runner sees the same input.
+"""
+
+from dataclasses import dataclass, field
+
+import cv2
+import numpy as np
+import torch
+
+from gnv2.augment.geometry import letterbox
+from gnv2.runtime.loader import open_backend
+from gnv2.runtime.nms import postprocess, split_by_image
+from gnv2.runtime.slam import class_filter
+from gnv2.utils.boxes import scale_boxes
+from gnv2.utils.errors import UserError
+
+
+@dataclass
+class Detections:
+    """Boxes (N, 4) xyxy in frame pixels, scores (N,), class indices (N,) and the model's class names."""
+
+    boxes: np.ndarray
+    scores: np.ndarray
+    classes: np.ndarray
+    names: list = field(default_factory=list)
+
+    def __len__(self):
+        return len(self.boxes)
+
+    @property
+    def labels(self):
+        return [self.names[int(c)] for c in self.classes]
+
+    def select(self, classes=None):
+        """The detections of ``classes`` (names or indices; None keeps all)."""
+        keep = class_filter(self, classes)
+        return Detections(self.boxes[keep], self.scores[keep], self.classes[keep], self.names)
+
+    def to_list(self):
+        """JSON-ready rows: box, score, class index and name."""
+        return [{"box": [round(float(v), 2) for v in b], "score": round(float(s), 4), "class": int(c),
+                 "name": self.names[int(c)]} for b, s, c in zip(self.boxes, self.scores, self.classes)]
+
+    @classmethod
+    def from_array(cls, det, names):
+        """From an (N, 6) [x1, y1, x2, y2, score, cls] array or tensor."""
+        det = det.numpy() if isinstance(det, torch.Tensor) else np.asarray(det)
+        det = det.reshape(-1, 6)
+        return cls(det[:, :4].astype(np.float32), det[:, 4].astype(np.float32), det[:, 5].astype(np.int64),
+                   list(names))
+
+
+class Detector:
+    """Load once, call per frame: ``det = Detector("gnv2.onnx"); dets = det(frame_bgr)``.
+
+    NMS runs here unless the graph already ends in it (``gnv2 export --nms``); then ``conf`` can only
+    raise the export's threshold and ``iou`` is the one baked into the graph.
+    """
+
+    def __init__(self, path, conf=0.25, iou=0.7, max_det=300, threads=None, providers=None, imgsz=None):
+        self.backend = open_backend(path, threads=threads, providers=providers, imgsz=imgsz)
+        self.meta = self.backend.meta
+        self.names = list(self.meta["names"])
+        self.imgsz = int(imgsz or self.meta["imgsz"][0]) if self.meta.get("dynamic") else int(self.meta["imgsz"][0])
+        self.end2end = bool(self.meta.get("end2end"))
+        self.in_graph_nms = bool(self.meta.get("nms"))
+        self.conf, self.iou, self.max_det = float(conf), float(iou), int(max_det)
+
+    def __call__(self, frame):
+        return self.detect_batch([frame])[0]
+
+    def detect_batch(self, frames):
+        """One ``Detections`` per BGR frame (frames may differ in size)."""
+        frames = [as_bgr(f) for f in frames]
+        x, ratio_pads = preprocess(frames, self.imgsz)
+        dets = self.postprocess(self.backend.run(x.numpy()), len(frames))
+        out = []
+        for det, rp, frame in zip(dets, ratio_pads, frames):
+            det = scale_boxes(np.asarray(det, np.float32), rp, frame.shape[:2])
+            out.append(Detections.from_array(det, self.names))
+        return out
+
+    def postprocess(self, output, batch):
+        if self.in_graph_nms:
+            return [d[d[:, 4] > self.conf] for d in split_by_image(output, batch)]
+        dets = postprocess(torch.from_numpy(output), conf=self.conf, iou=self.iou, max_det=self.max_det,
+                           end2end=self.end2end)
+        return [d.numpy() for d in dets]
+
+
+def as_bgr(frame):
+    frame = np.asarray(frame)
+    if frame.dtype != np.uint8:
+        raise UserError(f"Detector expects uint8 BGR frames, got dtype {frame.dtype}")
+    if frame.ndim == 2:
+        return cv2.cvtColor(frame, cv2.COLOR_GRAY2BGR)
+    if frame.ndim != 3 or frame.shape[2] not in (3, 4):
+        raise UserError(f"Detector expects an HxWx3 BGR frame, got shape {frame.shape}")
+    return frame if frame.shape[2] == 3 else cv2.cvtColor(frame, cv2.COLOR_BGRA2BGR)
+
+
+def preprocess(frames, imgsz):
+    """Letterbox BGR frames into a float (B, 3, S, S) RGB tensor in [0, 1] and their ``ratio_pad`` list."""
+    batch, ratio_pads = [], []
+    empty = np.zeros((0, 4), np.float32)
+    for frame in frames:
+        img, _, r, pad = letterbox(frame, empty, int(imgsz))
+        batch.append(np.ascontiguousarray(img[:, :, ::-1].transpose(2, 0, 1)))
+        ratio_pads.append(((r, r), pad))
+    x = torch.from_numpy(np.stack(batch)).float().div_(255.0)
+    return x, ratio_pads

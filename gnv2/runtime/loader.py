@@ -1,0 +1,81 @@
+"""The one door to a model file: a zoo name | a model YAML | a gnv2 ``.pt`` | an ``.onnx`` | an ``.engine``.
+
+``load_model`` gives the PyTorch model (to train, export or time) with the image size its checkpoint was
+trained at; ``open_backend`` gives a runner of any model file with its metadata (names, stride, size) for
+the deploy runtime; ``open_predictor`` gives what evaluation scores. Training, evaluation, export and
+the benchmarks all come through here, so a weights file is read, checked and sized one way.
+"""
+
+from dataclasses import dataclass
+from pathlib import Path
+
+from torch import nn
+
+from gnv2.models import build_model
+from gnv2.models.io import load_weights
+from gnv2.runtime.backends import OnnxBackend, OnnxPredictor, TorchBackend
+from gnv2.utils.errors import ConfigError, UserError
+
+EXPORT_SUFFIXES = (".onnx", ".engine")
+
+
+@dataclass
+class LoadedModel:
+    model: nn.Module  # a DetectionModel
+    path: Path = None  # the weights file it came from (None: a module, a zoo name or a YAML)
+    imgsz: int = None  # the size it was trained at, when its checkpoint records a run's config
+
+
+def trained_imgsz(ckpt):
+    """The image size a checkpoint's run trained at; None for weights saved outside a training run."""
+    return (ckpt.get("config") or {}).get("imgsz")
+
+
+def load_model(spec, names=None) -> LoadedModel:
+    """A DetectionModel from a module, a gnv2 ``.pt``, a zoo name or a model YAML.
+
+    With ``names`` the model is for those classes: a zoo name or YAML is built for them, a module or a
+    ``.pt`` (fine-tuning) must have as many classes and takes the names. Without, a zoo name or YAML
+    has its file's classes and random weights (benchmarks, smoke tests).
+    """
+    suffix = Path(str(spec)).suffix.lower()
+    if isinstance(spec, nn.Module):
+        loaded = LoadedModel(spec)
+    elif suffix == ".pt":
+        model, ckpt = load_weights(spec)
+        loaded = LoadedModel(model, Path(spec), trained_imgsz(ckpt))
+    elif suffix in EXPORT_SUFFIXES:
+        raise UserError(f"{spec}: an exported file holds no PyTorch model; give the .pt it was made from")
+    else:
+        return LoadedModel(build_model(str(spec), nc=len(names) if names else None, names=names))
+    if names is not None:
+        if loaded.model.nc != len(names):
+            raise ConfigError(f"model has {loaded.model.nc} classes but the data has {len(names)}: {names}")
+        loaded.model.names = list(names)
+    return loaded
+
+
+def open_backend(path, threads=None, providers=None, imgsz=None):
+    """The runner of a model file by its suffix: .onnx (onnxruntime), .engine (TensorRT) or .pt (PyTorch)."""
+    suffix = Path(path).suffix.lower()
+    if suffix == ".onnx":
+        return OnnxBackend(path, threads=threads, providers=providers)
+    if suffix == ".engine":
+        from gnv2.runtime.engine import EngineBackend
+
+        return EngineBackend(path)
+    if suffix == ".pt":
+        return TorchBackend(load_model(path), threads=threads, imgsz=imgsz)
+    raise UserError(f"{path}: unknown weights kind {suffix!r}; expected .onnx, .engine or .pt")
+
+
+def open_predictor(weights, device):
+    """(predictor, names, trained imgsz or None, end2end) to score: a gnv2 .pt on ``device`` or a raw .onnx."""
+    suffix = Path(weights).suffix.lower()
+    if suffix == ".onnx":
+        runner = OnnxPredictor(weights)
+        return runner, runner.names, runner.imgsz, runner.end2end
+    if suffix != ".pt":
+        raise UserError(f"{weights}: expected a .pt or .onnx weights file")
+    loaded = load_model(weights)
+    return loaded.model.to(device), list(loaded.model.names), loaded.imgsz, bool(loaded.model.end2end)
