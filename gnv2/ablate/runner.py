@@ -4,7 +4,7 @@ The training call is a parameter (``train_fn(model, data, run_dir, resume=None, 
 so the runner can be exercised with any trainer; the default is ``gnv2.train.train``.
 
 Per row:  lock -> done already? skip -> finished run folder? adopt -> last.pt? resume -> else fresh
-          -> profile -> train -> metrics from the row's own results.csv -> row.json -> unlock.
+          -> profile -> train -> metrics from the run's own metrics.json -> row.json -> unlock.
 A row that raises is recorded as failed (message in row.json, traceback in error.txt) and the grid
 goes on; Ctrl-C marks the row interrupted and stops. Rows another process holds are retried at the
 end until they are settled, so the last process to finish writes a complete report.
@@ -16,16 +16,15 @@ import time
 import traceback
 from pathlib import Path
 
-import yaml
 from tqdm import tqdm
 
 from gnv2.ablate.lock import HOST, RowLock, read_holder
 from gnv2.ablate.profiles import ProfileCache
-from gnv2.ablate.state import (GRID_FILE, TRAIN_DIR, fingerprint, log_attempt, metrics_from_results,
-                               read_results_csv, read_row, write_row)
+from gnv2.ablate.state import GRID_FILE, TRAIN_DIR, fingerprint, log_attempt, read_row, read_run_metrics, write_row
 from gnv2.train.config import resolve_config
 from gnv2.utils.errors import ConfigError
 from gnv2.utils.fileio import atomic_write_text
+
 
 def train_with_gnv2(model, data, run_dir, resume=None, **settings):
     """The default ``train_fn``: ``gnv2.train.train`` into ``run_dir`` (or continuing ``resume``)."""
@@ -52,16 +51,8 @@ def write_layout(out_dir: Path, layout: dict):
 
 def _finished_run(run_dir: Path, epochs: int) -> bool:
     """A run folder whose training ran to its last epoch (e.g. trained by torchrun outside the grid)."""
-    _, rows = read_results_csv(run_dir / "results.csv")
-    args_file = run_dir / "args.yaml"
-    if not rows or not args_file.is_file():
-        return False
-    try:
-        args = yaml.safe_load(args_file.read_text()) or {}
-    except yaml.YAMLError:
-        return False
     weights = run_dir / "weights"
-    return (int(args.get("epochs", -1)) == epochs and len(rows) >= epochs
+    return (read_run_metrics(run_dir).get("epochs_done") == epochs
             and ((weights / "best.pt").is_file() or (weights / "last.pt").is_file()))
 
 
@@ -160,9 +151,9 @@ class GridRunner:
         try:
             state["profile"] = self.profiles.get(spec.model, self.nc, self._imgsz(spec))
             run_dir = self._train_or_adopt(spec, row_dir, run_dir, state)
-            metrics = metrics_from_results(run_dir / "results.csv")
-            if metrics.get("mAP50") is None:
-                raise RuntimeError(f"{run_dir / 'results.csv'} has no validated epoch (mAP50 missing)")
+            metrics = read_run_metrics(run_dir)
+            if not metrics:
+                raise RuntimeError(f"{run_dir / 'metrics.json'} is missing or unreadable: the training did not finish")
             state.update(status="done", metrics=metrics, finished=time.time(),
                          run_dir=str(run_dir.relative_to(self.out) if run_dir.is_relative_to(self.out) else run_dir))
             (row_dir / "error.txt").unlink(missing_ok=True)

@@ -32,14 +32,15 @@ def train(model="yolov8n", data=None, config=None, resume=None, **overrides) -> 
     ``resume`` (True, a run folder or a last.pt) continues a stopped run with its saved config; only
     ``device`` and ``workers`` may be changed then.
     """
-    from gnv2.train.checkpoint import is_resumable, load_checkpoint
+    from gnv2.models.io import read_checkpoint
+    from gnv2.train.checkpoint import is_resumable
     from gnv2.train.config import resolve_config
     from gnv2.train.trainer import Trainer
     from gnv2.utils.errors import CheckpointError, UserError
 
     if resume:
         path = find_resume_checkpoint(resume, overrides.get("out") or "runs/train")
-        ckpt = load_checkpoint(path)
+        ckpt = read_checkpoint(path)
         if ckpt.get("finished") or not is_resumable(ckpt):
             raise CheckpointError(f"{path}: this run already finished ({ckpt.get('epoch')} epochs); nothing to resume")
         saved = dict(ckpt["config"])

@@ -18,11 +18,6 @@ from gnv2.models.io import read_checkpoint, weights_dict
 from gnv2.utils.fileio import atomic_open
 
 
-def fitness(metrics) -> float:
-    """The number ``best.pt`` is chosen by: 0.1 * mAP50 + 0.9 * mAP50-95."""
-    return 0.1 * float(metrics.map50) + 0.9 * float(metrics.map)
-
-
 def rng_state() -> dict:
     """Every RNG a training step draws from, as tensors and plain tuples (weights_only-safe)."""
     np_state = np.random.get_state()
@@ -105,18 +100,13 @@ def save_checkpoint(ckpt: dict, path) -> Path:
     return path
 
 
-def load_checkpoint(path) -> dict:
-    """Read with ``torch.load(weights_only=True)``; a file needing real unpickling raises CheckpointError."""
-    return read_checkpoint(path)
-
-
 def is_resumable(ckpt: dict) -> bool:
     return all(ckpt.get(k) is not None for k in ("train_model", "optimizer", "rng"))
 
 
 def strip_checkpoint(path) -> Path:
     """Turn a finished run's checkpoint into a deployable weights file: EMA in fp16, no training state."""
-    ckpt = load_checkpoint(path)
+    ckpt = read_checkpoint(path)
     for key in ("train_model", "optimizer", "scheduler", "rng", "ema_updates"):
         ckpt.pop(key, None)
     ckpt["model"] = {k: v.half() if v.dtype.is_floating_point else v for k, v in ckpt["model"].items()}

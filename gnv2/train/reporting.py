@@ -1,14 +1,21 @@
 """End-of-run report in the run folder: results.png, the best weights' PR curve, confusion matrix,
-a labelled grid of validation predictions and metrics.json (what the ablation grid reads)."""
+a labelled grid of validation predictions and metrics.json (what the ablation grid reads).
+
+metrics.json holds the metrics of best.pt (and its epoch), the final epoch's, and val mAP50 per epoch,
+so a reader never re-derives the best epoch from results.csv.
+"""
 
 import json
 
 from gnv2.datasets.imageio import ImageDecodeError, read_image
+from gnv2.eval.metrics import fitness
 from gnv2.eval.plots import plot_prediction_grid, plot_results_csv, save_metric_plots
 from gnv2.eval.validate import evaluate
+from gnv2.models.io import read_checkpoint
 from gnv2.runtime.loader import load_model
-from gnv2.train.checkpoint import load_checkpoint
 from gnv2.utils.fileio import atomic_write_text
+
+FINAL_KEYS = ("mAP50", "mAP50-95", "P", "R", "fitness")  # results.csv columns of the final epoch
 
 
 def write_final_report(run, names, val_loader, cfg, device, best=None):
@@ -22,7 +29,7 @@ def write_final_report(run, names, val_loader, cfg, device, best=None):
     weights = run.best if run.best.is_file() else run.last
     if val_loader is None or not weights.is_file():
         return None
-    ckpt = load_checkpoint(weights)
+    ckpt = read_checkpoint(weights)
     if best is not None:
         metrics, records = best
     else:
@@ -30,8 +37,10 @@ def write_final_report(run, names, val_loader, cfg, device, best=None):
         records = []
         metrics = evaluate(model.to(device), val_loader, names, conf=cfg["conf"], iou=cfg["iou"],
                            max_det=cfg["max_det"], end2end=model.end2end, records=records)
-    summary = dict(metrics.as_dict(), weights=str(weights), epoch=int(ckpt.get("epoch", 0)),
-                   fitness=float(metrics.fitness))
+    rows = run.rows()
+    summary = dict(metrics.as_dict(), fitness=fitness(metrics), best_epoch=int(ckpt["epoch"]), weights=str(weights),
+                   epochs_done=len(rows), curve=[_number(r.get("mAP50")) for r in rows],
+                   final=dict(epoch=len(rows), **{k: _number(rows[-1].get(k)) for k in FINAL_KEYS}) if rows else None)
     atomic_write_text(run.dir / "metrics.json", json.dumps(summary, indent=2))
     if cfg["plots"]:
         save_metric_plots(metrics, run.dir)
@@ -44,5 +53,10 @@ def write_final_report(run, names, val_loader, cfg, device, best=None):
         if shown:
             images, preds = zip(*shown)
             plot_prediction_grid(list(images), list(preds), names, run.dir / "val_predictions.jpg")
-    print(f"best weights {weights} (epoch {summary['epoch']}):\n{metrics.table()}")
+    print(f"best weights {weights} (epoch {summary['best_epoch']}):\n{metrics.table()}")
     return metrics
+
+
+def _number(text):
+    """A results.csv cell as a float; None where the epoch was not validated (an empty cell)."""
+    return float(text) if text not in (None, "") else None

@@ -19,7 +19,9 @@ import torch
 from tqdm import tqdm
 
 from gnv2.datasets import build_dataloader, load_data_config
+from gnv2.eval.metrics import fitness, is_new_best
 from gnv2.eval.validate import evaluate
+from gnv2.models.io import read_checkpoint
 from gnv2.models.train_kernels import use_train_kernels, winograd_available, winograd_pays_off
 from gnv2.models.zoo import model_from_config
 from gnv2.train import checkpoint as ckpt_io
@@ -28,7 +30,7 @@ from gnv2.train.ema import ModelEMA, unwrap
 from gnv2.train.loss import build_loss
 from gnv2.train.optim import (accumulation_steps, apply_warmup, build_optimizer, build_scheduler, lr_lambda,
                               scaled_weight_decay, warmup_iters)
-from gnv2.train.records import RunFolder, next_run_dir
+from gnv2.train.records import LOSS_NAMES, RunFolder, next_run_dir
 from gnv2.runtime.loader import load_model
 from gnv2.train.reporting import write_final_report
 from gnv2.utils.errors import ConfigError, UserError
@@ -81,7 +83,7 @@ class Trainer:
         if not data.get("val"):
             raise ConfigError(f"{data.get('yaml_file', self.cfg['data'])}: no 'val' split to validate on")
         self.names = list(data["names"])
-        resumed = ckpt_io.load_checkpoint(self.resume_from) if self.resume_from else None
+        resumed = read_checkpoint(self.resume_from) if self.resume_from else None
         model = self._build_model(resumed)
         self.loss_fn = build_loss(model, self.cfg).to(self.device)
         self._open_run_folder(resumed)
@@ -251,11 +253,11 @@ class Trainer:
             final = epoch + 1 == self.cfg["epochs"]
             self.final_records = [] if final else None  # the final pass also feeds the report's plots
             metrics = self.validate(self.final_records) if (self.cfg["val"] or final) else None
-            fit = metrics.fitness if metrics is not None else 0.0
-            is_best = metrics is not None and (fit > self.best_fitness or self.best_fitness == 0.0)
+            fit = fitness(metrics) if metrics is not None else 0.0
+            is_best = metrics is not None and is_new_best(fit, self.best_fitness)
             self.best_fitness = max(self.best_fitness, fit) if metrics is not None else self.best_fitness
             row = {"epoch": epoch + 1, "epoch_time_s": seconds, "fitness": fit}
-            row.update({f"train/{n}_loss": float(v) for n, v in zip(("box", "cls", "dfl"), losses)})
+            row.update({f"train/{n}_loss": float(v) for n, v in zip(LOSS_NAMES, losses)})
             row["train/total_loss"] = float(losses.sum())
             row.update({f"lr/pg{j}": lr for j, lr in enumerate(lrs)})
             if metrics is not None:

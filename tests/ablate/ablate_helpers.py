@@ -13,8 +13,9 @@ from gnv2.train.records import COLUMNS
 
 
 class FakeTrain:
-    """Writes what gnv2.train writes (results.csv with the trainer's columns, args.yaml, weights/) with
-    non-trivial per-epoch numbers drawn from (model, seed), so report tests can check real values.
+    """Writes what gnv2.train writes (results.csv with the trainer's columns, args.yaml, weights/, and
+    metrics.json once the last epoch is done) with non-trivial per-epoch numbers drawn from (model, seed),
+    so report tests can check real values.
 
     ``crash_after`` = k: raise after writing epoch k (last.pt in place, as after a kill); ``fail`` = set
     of model names that raise at once.
@@ -49,6 +50,7 @@ class FakeTrain:
             (run_dir / "weights" / "best.pt").write_bytes(b"x")
             if self.crash_after and epoch + 1 == self.crash_after and not resume:
                 raise RuntimeError("simulated crash after an epoch")
+        write_metrics_json(run_dir, rows)
         return run_dir
 
 
@@ -79,6 +81,15 @@ def write_csv(path, rows):
         w = csv.DictWriter(f, fieldnames=COLUMNS, extrasaction="ignore")
         w.writeheader()
         w.writerows(rows)
+
+
+def write_metrics_json(run_dir, rows):
+    """The metrics.json of a finished run: its best epoch's numbers (by best_row), epochs and curve."""
+    best = best_row(rows)
+    summary = {"mAP50": float(best["mAP50"]), "mAP50-95": float(best["mAP50-95"]), "P": float(best["P"]),
+               "R": float(best["R"]), "best_epoch": int(best["epoch"]), "epochs_done": len(rows),
+               "curve": [float(r["mAP50"]) for r in rows]}
+    (Path(run_dir) / "metrics.json").write_text(json.dumps(summary))
 
 
 def write_grid(path, text):

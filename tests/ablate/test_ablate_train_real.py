@@ -1,5 +1,5 @@
 """The grid with real training (gnv2.train) on synthetic barn data, tiny sizes: the must-shows of
-`gnv2 ablate` — files that agree with each row's results.csv, a failing row beside a finished one,
+`gnv2 ablate` — files that agree with each run's own metrics.json, a failing row beside a finished one,
 a rerun that trains nothing, shards merged into the unsharded table, resume after a crash, and two
 processes on one folder training each row exactly once."""
 
@@ -65,7 +65,7 @@ def base(work, profiles):
     return root / "base", result, train
 
 
-def test_outputs_agree_with_each_other_and_each_rows_results_csv(base):
+def test_outputs_agree_with_each_other_and_each_runs_own_files(base):
     out, result, train = base
     assert [c[0] for c in train.calls] == ["yolov8n", "yolov5n"]
     files = load_outputs(out)
@@ -77,20 +77,44 @@ def test_outputs_agree_with_each_other_and_each_rows_results_csv(base):
         rec = recs[label]
         own_dir = out / rec["run_id"] / "train"
         own = read_csv(own_dir / "results.csv")
-        assert len(own) == 1 and rec["epochs_done"] == 1
-        best = best_row(own)
-        assert rec["mAP50"] == float(best["mAP50"]) and rec["mAP50-95"] == float(best["mAP50-95"])
-        assert rec["curve"] == [float(r["mAP50"]) for r in own]
-        summary = json.loads((own_dir / "metrics.json").read_text())  # train's own re-validation of best.pt
-        assert rec["mAP50"] == pytest.approx(summary["mAP50"], abs=1e-4)
-        assert rec["mAP50-95"] == pytest.approx(summary["mAP50-95"], abs=1e-4)
+        summary = json.loads((own_dir / "metrics.json").read_text())  # what the trainer wrote at the end
+        assert len(own) == 1 and rec["epochs_done"] == summary["epochs_done"] == 1
+        assert rec["best_epoch"] == summary["best_epoch"] == int(best_row(own)["epoch"])
+        assert rec["curve"] == summary["curve"] == [float(r["mAP50"]) for r in own]
         csv_row = next(r for r in files["csv"] if r["label"] == label)
-        assert float(csv_row["mAP50"]) == rec["mAP50"] and int(csv_row["params"]) == rec["params"]
-        assert cells[label][1].strip("*") == f"{100 * rec['mAP50']:.2f}"
-        assert cells[label][5].strip("*") == f"{rec['params'] / 1e6:.3f}"
-        assert (out / rec["run_id"] / "train" / "weights" / "best.pt").is_file()
+        assert int(csv_row["params"]) == rec["params"] and cells[label][5].strip("*") == f"{rec['params'] / 1e6:.3f}"
+        assert (own_dir / "weights" / "best.pt").is_file()
     assert result["drawn"]["curves"]["tiny"] == {k: recs[k]["curve"] for k in ("v8n", "v5n")}
     assert cells["v5n"][6] == f"{100 * (recs['v5n']['params'] - recs['v8n']['params']) / recs['v8n']['params']:+.2f}"
+
+
+def test_a_finished_run_folder_is_adopted_with_the_numbers_of_its_metrics_json(work, base, profiles, tmp_path):
+    """A one-epoch model scores 0.0 everywhere, so plant known numbers in each real run's metrics.json and
+    mark the rows unfinished: the rerun adopts the run folders (no training) and reports exactly those
+    numbers, while results.csv still says 0.0."""
+    import shutil
+
+    root, data, grid = work
+    out = tmp_path / "copy"
+    shutil.copytree(base[0], out)
+    planted = {"v8n": (0.625, 0.375, 0.5, 0.25), "v5n": (0.4375, 0.1875, 0.75, 0.125)}
+    for label, (m50, m, p, r) in planted.items():
+        row_dir = out / f"tiny-{label}-s0"
+        path = row_dir / "train" / "metrics.json"
+        path.write_text(json.dumps(dict(json.loads(path.read_text()), **{"mAP50": m50, "mAP50-95": m, "P": p, "R": r})))
+        (row_dir / "row.json").write_text(json.dumps(dict(read_row(row_dir), status="failed")))
+    train = CountingTrain()
+    result = ablate(grid, data=data, out=out, train_fn=train, profiles=profiles, log=_quiet)
+    assert train.calls == []
+    recs = {r["label"]: r for r in result["records"]}
+    cells = table_cells((out / "report.md").read_text(), "tiny")
+    for label, (m50, m, p, r) in planted.items():
+        rec = recs[label]
+        assert rec["status"] == "done"
+        assert (rec["mAP50"], rec["mAP50-95"], rec["precision"], rec["recall"]) == (m50, m, p, r)
+        assert cells[label][1].strip("*") == f"{100 * m50:.2f}" and cells[label][3].strip("*") == f"{100 * m:.2f}"
+        assert "adopt finished run" in read_attempts(out / f"tiny-{label}-s0")[-2]
+    assert cells["v5n"][2] == f"{100 * (0.4375 - 0.625) / 0.625:+.2f}"  # Δ% against the baseline row
 
 
 def test_a_row_with_an_unknown_model_fails_while_the_others_complete(base):

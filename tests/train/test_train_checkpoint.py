@@ -9,9 +9,9 @@ import pytest
 import torch
 
 from gnv2.models import build_model
-from gnv2.models.io import load_weights
-from gnv2.train.checkpoint import (build_checkpoint, fitness, load_checkpoint, restore_rng_state, save_checkpoint,
-                                   strip_checkpoint)
+from gnv2.eval.metrics import fitness
+from gnv2.models.io import load_weights, read_checkpoint
+from gnv2.train.checkpoint import build_checkpoint, restore_rng_state, save_checkpoint, strip_checkpoint
 from gnv2.train.ema import ModelEMA
 from gnv2.train.optim import build_optimizer, build_scheduler
 from gnv2.utils.errors import CheckpointError
@@ -36,7 +36,7 @@ def test_round_trip_restores_everything(tmp_path, state):
                           iteration=7, best_fitness=0.25, config={"lr0": 0.01, "out": tmp_path})
     path = save_checkpoint(ck, tmp_path / "last.pt")
     expected = (random.random(), float(np.random.rand()), float(torch.rand(1)))
-    loaded = load_checkpoint(path)
+    loaded = read_checkpoint(path)
     assert loaded["epoch"] == 3 and loaded["iteration"] == 7 and loaded["config"]["out"] == str(tmp_path)
     assert loaded["optimizer"]["param_groups"][1]["weight_decay"] == opt.param_groups[1]["weight_decay"]
     for k, v in model.state_dict().items():
@@ -54,7 +54,7 @@ def test_strip_leaves_half_precision_weights(tmp_path, state):
     path = save_checkpoint(build_checkpoint(ema.ema, model=model, optimizer=opt, scheduler=sched), tmp_path / "b.pt")
     full = path.stat().st_size
     strip_checkpoint(path)
-    ck = load_checkpoint(path)
+    ck = read_checkpoint(path)
     assert ck["finished"] and "optimizer" not in ck and ck["model"]["layers.0.conv.weight"].dtype == torch.float16
     assert path.stat().st_size < full / 4
 
@@ -87,12 +87,12 @@ def test_code_running_pickle_is_refused(tmp_path):
     evil = tmp_path / "evil.pt"
     torch.save({"format": "gnv2", "model": {}, "x": payload}, evil)
     with pytest.raises(CheckpointError, match="evil.pt"):
-        load_checkpoint(evil)
+        read_checkpoint(evil)
     assert not marker.exists()
     raw = tmp_path / "raw.pt"
     raw.write_bytes(pickle.dumps(payload))
     with pytest.raises(CheckpointError):
-        load_checkpoint(raw)
+        read_checkpoint(raw)
     assert not marker.exists()
 
 
@@ -102,8 +102,8 @@ def test_truncated_and_foreign_files_are_refused(tmp_path, state):
     cut = tmp_path / "cut.pt"
     cut.write_bytes(path.read_bytes()[: path.stat().st_size // 2])
     with pytest.raises(CheckpointError, match="cut.pt"):
-        load_checkpoint(cut)
+        read_checkpoint(cut)
     foreign = tmp_path / "foreign.pt"
     torch.save({"state_dict": {}}, foreign)
     with pytest.raises(CheckpointError, match="not a gnv2"):
-        load_checkpoint(foreign)
+        read_checkpoint(foreign)

@@ -6,7 +6,7 @@ import signal
 import subprocess
 import sys
 
-from gnv2.train.checkpoint import load_checkpoint
+from gnv2.models.io import read_checkpoint
 
 
 def test_torchrun_two_cpu_ranks_write_one_run_folder(tiny_data, tmp_path):
@@ -29,7 +29,7 @@ def test_torchrun_two_cpu_ranks_write_one_run_folder(tiny_data, tmp_path):
     with open(run / "results.csv") as f:
         rows = list(csv.DictReader(f))
     assert len(rows) == 1 and float(rows[0]["train/total_loss"]) > 0
-    ck = load_checkpoint(run / "weights" / "last.pt")
+    ck = read_checkpoint(run / "weights" / "last.pt")
     assert ck["epoch"] == 1 and ck["config"]["batch"] == 8
     assert not any(k.startswith("module.") for k in ck["model"])  # saved unwrapped, loadable without DDP
     # 32 train images, 2 ranks x 4 images per step -> 4 batches per rank (the sampler split the data)

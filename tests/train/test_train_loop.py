@@ -5,10 +5,9 @@ import csv
 import pytest
 import yaml
 
-from gnv2.models.io import load_weights
+from gnv2.models.io import load_weights, read_checkpoint
 from gnv2.train import train
 from gnv2.train import trainer as trainer_module
-from gnv2.train.checkpoint import load_checkpoint
 from gnv2.train.records import next_run_dir
 from gnv2.train.trainer import NonFiniteLossError
 from gnv2.utils.errors import ConfigError
@@ -32,7 +31,7 @@ def test_same_seed_same_first_epoch_losses_and_run_folder(tiny_data, tmp_path):
     args = yaml.safe_load((a / "args.yaml").read_text())
     assert args["seed"] == 3 and args["imgsz"] == 64 and args["lr0"] == 0.01 and args["model"] == "yolov8n"
     for name in ("last.pt", "best.pt"):
-        ck = load_checkpoint(a / "weights" / name)
+        ck = read_checkpoint(a / "weights" / name)
         assert ck["finished"] and ck["epoch"] == 1 and "optimizer" not in ck
         model, _ = load_weights(a / "weights" / name)
         assert model.names == ["person", "cow"]

@@ -10,7 +10,7 @@ from pathlib import Path
 
 import pytest
 
-from gnv2.train.checkpoint import load_checkpoint
+from gnv2.models.io import read_checkpoint
 from gnv2.utils.errors import CheckpointError
 
 EPOCHS = 3
@@ -29,7 +29,7 @@ def wait_for_mid_epoch_checkpoint(proc, last, timeout=240):
         if proc.poll() is not None:
             pytest.fail(f"training ended before it could be killed:\n{proc.stdout.read()[-3000:]}")
         if last.is_file():
-            ck = load_checkpoint(last)
+            ck = read_checkpoint(last)
             if ck["epoch"] == 1 and ck["iteration"] >= 2:
                 return ck
         time.sleep(0.05)
@@ -40,7 +40,7 @@ def every_checkpoint_loads(weights: Path):
     files = sorted(weights.iterdir())
     for f in files:
         if f.suffix == ".pt":
-            load_checkpoint(f)  # raises CheckpointError on a half-written file
+            read_checkpoint(f)  # raises CheckpointError on a half-written file
     return files
 
 
@@ -70,7 +70,7 @@ def test_sigkill_mid_epoch_then_resume(tiny_data, tmp_path):
     assert resumed.returncode == 0, out[-3000:]
     files = every_checkpoint_loads(run / "weights")
     assert [f.name for f in files] == ["best.pt", "last.pt"]  # no temp files left behind
-    final = load_checkpoint(run / "weights" / "last.pt")
+    final = read_checkpoint(run / "weights" / "last.pt")
     assert final["epoch"] == EPOCHS and final["finished"]
     with open(run / "results.csv") as f:
         rows = list(csv.DictReader(f))
