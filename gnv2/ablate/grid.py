@@ -15,6 +15,7 @@ import yaml
 from gnv2.utils.defaults import load_defaults
 from gnv2.utils.errors import ConfigError
 
+PAPER_GRID = Path(__file__).resolve().parents[1] / "configs" / "ablation" / "paper.yaml"  # the paper's Tables 3-6
 TABLE_KEYS = ("name", "title", "baseline", "train", "rows")
 ROW_KEYS = ("model", "label", "overrides")
 RESERVED_SETTINGS = ("model", "data", "out", "name", "exist_ok", "resume")  # the runner owns these

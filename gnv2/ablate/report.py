@@ -17,6 +17,7 @@ from pathlib import Path
 from gnv2.ablate.lock import RowLock, read_holder
 from gnv2.ablate.plots import plot_complexity, plot_curves
 from gnv2.ablate.state import GRID_FILE, read_row
+from gnv2.ablate.tables import COLUMNS, METRIC_KEYS, delta_table
 from gnv2.train.config import resolve_config
 from gnv2.utils.errors import ConfigError, UserError
 from gnv2.utils.fileio import atomic_write_text
@@ -25,15 +26,6 @@ STATUS_RANK = {"done": 5, "failed": 4, "running": 3, "interrupted": 2, "profiled
 CSV_FIELDS = ["table", "label", "model", "seed", "run_id", "status", "baseline", "params", "gflops", "size_mb",
               "mAP50", "mAP50-95", "precision", "recall", "best_epoch", "epochs_done", "epochs", "imgsz", "nc",
               "train_seconds", "error"]
-# (record key, header, higher is better, cell format)
-COLUMNS = [
-    ("mAP50", "mAP50 (%)", True, lambda v: f"{100 * v:.2f}"),
-    ("mAP50-95", "mAP50-95 (%)", True, lambda v: f"{100 * v:.2f}"),
-    ("params", "params (M)", False, lambda v: f"{v / 1e6:.3f}"),
-    ("gflops", "GFLOPs", False, lambda v: f"{v:.3f}"),
-    ("size_mb", "size (MB)", False, lambda v: f"{v:.2f}"),
-]
-METRIC_KEYS = ("mAP50", "mAP50-95")
 
 
 # ------------------------------------------------------------------------------------------ collect
@@ -161,21 +153,6 @@ def table_entries(table, recs) -> list:
     return entries
 
 
-def _delta(value, ref) -> str:
-    if value is None or ref is None or not ref[0]:
-        return "—"
-    return f"{100.0 * (value[0] - ref[0]) / ref[0]:+.2f}"
-
-
-def _cell(value, fmt, bold) -> str:
-    """'mean' or 'mean ± std'; a std of exactly 0 (params across seeds) is not worth printing."""
-    if value is None:
-        return "—"
-    mean, std = value
-    text = fmt(mean) + (f" ± {fmt(std)}" if std else "")
-    return f"**{text}**" if bold else text
-
-
 def _unique(values) -> str:
     vals = sorted({v for v in values if v is not None})
     return "/".join(str(v) for v in vals) if vals else "—"
@@ -187,11 +164,6 @@ def format_table(table, recs, seeds) -> str:
     trained = any(e["values"][k] is not None for e in entries for k in METRIC_KEYS)
     cols = [c for c in COLUMNS if trained or c[0] not in METRIC_KEYS]
     base = next(e for e in entries if e["baseline"])
-    best = {}
-    for key, _, higher, fmt in cols:
-        present = [e["values"][key][0] for e in entries if e["values"][key] is not None]
-        if len(present) > 1:
-            best[key] = fmt(max(present) if higher else min(present))
     title = table["name"] if table["title"] == table["name"] else f"{table['name']}: {table['title']}"
     facts = [f"baseline {_display_model(base['model'])}", f"nc {_unique(r['nc'] for r in mine)}",
              f"imgsz {_unique(r['imgsz'] for r in mine)}"]
@@ -200,18 +172,10 @@ def format_table(table, recs, seeds) -> str:
                   f"{seeds} seed{'s' if seeds > 1 else ''}" + (" (mean ± std)" if seeds > 1 else "")]
     else:
         facts.append("complexity only (not trained)")
+    rows = [((e["label"] if e["label"] == e["model"] else f"{e['label']} ({_display_model(e['model'])})")
+             + (" *(baseline)*" if e["baseline"] else ""), e["values"], e["baseline"]) for e in entries]
     lines = [f"## {title}", "", " · ".join(facts), ""]
-    head = ["model"] + [h for _, h, *_ in cols for h in (h, "Δ%")] + ["status"]
-    lines += ["| " + " | ".join(head) + " |", "|---" + "|---:" * (2 * len(cols)) + "|---|"]
-    for e in entries:
-        name = e["label"] if e["label"] == e["model"] else f"{e['label']} ({_display_model(e['model'])})"
-        cells = [name + (" *(baseline)*" if e["baseline"] else "")]
-        for key, _, _, fmt in cols:
-            v = e["values"][key]
-            cells.append(_cell(v, fmt, v is not None and best.get(key) == fmt(v[0])))
-            cells.append("—" if e["baseline"] else _delta(v, base["values"][key]))
-        cells.append(e["status"])
-        lines.append("| " + " | ".join(cells) + " |")
+    lines += delta_table(rows, cols, base["values"], status=[e["status"] for e in entries])
     return "\n".join(lines)
 
 
@@ -225,7 +189,7 @@ def format_report(layout, recs) -> str:
         parts += [format_table(table, recs, layout["seeds"]), ""]
     parts += ["Δ% is the relative change against the table's baseline. Bold: the best value of a column "
               "(highest mAP, lowest params / GFLOPs / size). mAP is that of each run's best epoch on the val "
-              "split (the epoch best.pt keeps), read from the run's own results.csv; GFLOPs are at the "
+              "split (the epoch best.pt keeps), read from the run's own metrics.json; GFLOPs are at the "
               "table's imgsz; size is the FP16 weights file.", ""]
     return "\n".join(parts)
 

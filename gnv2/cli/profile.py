@@ -2,6 +2,7 @@
 
 import json
 
+from gnv2.ablate.tables import COMPLEXITY_COLUMNS, delta_table
 from gnv2.utils.errors import UserError
 
 BASELINE = "yolov8s"
@@ -16,7 +17,8 @@ def add_arguments(p):
 
 
 def run(args):
-    from gnv2.models import PAPER_TABLES, list_models
+    from gnv2.ablate.grid import PAPER_GRID, load_grid
+    from gnv2.models import list_models
     from gnv2.models.profile import profile_model
 
     if args.imgsz < 32 or args.imgsz % 32:
@@ -27,16 +29,14 @@ def run(args):
         raise UserError("give one MODEL or --all")
     if not args.all:
         nc = 80 if args.nc is None else args.nc
-        rows = [profile_model(args.model, nc=nc, imgsz=args.imgsz)]
-        _print(rows, args.json, tables=None)
+        _print([profile_model(args.model, nc=nc, imgsz=args.imgsz)], args.json, tables=None)
         return 0
     nc = 2 if args.nc is None else args.nc
+    tables = load_grid(PAPER_GRID).tables  # the paper's tables live in configs/ablation only
+    order = [r.model for t in tables for r in t.rows] + ["yolov8m"]
     known = set(list_models())
-    order = [m for _, models in PAPER_TABLES.values() for m in models]
-    order += [m for m in ("yolov8m",) if m not in order]
-    names = [m for m in dict.fromkeys(order) if m in known]
-    rows = [profile_model(m, nc=nc, imgsz=args.imgsz) for m in names]
-    _print(rows, args.json, tables=PAPER_TABLES)
+    rows = [profile_model(m, nc=nc, imgsz=args.imgsz) for m in dict.fromkeys(order) if m in known]
+    _print(rows, args.json, tables=tables)
     return 0
 
 
@@ -50,32 +50,27 @@ def _print(rows, as_json, tables):
     if tables is None:
         print(format_table("", rows, base))
         return
-    for key, (title, models) in tables.items():
-        present = [by_name[m] for m in models if m in by_name]
+    for table in tables:
+        models = [r.model for r in table.rows]
         missing = [m for m in models if m not in by_name]
-        print(format_table(f"{key}: {title}", present, base))
+        print(format_table(f"{table.name}: {table.title}", [by_name[m] for m in models if m in by_name], base))
         if missing:
             print(f"  (not in this zoo: {', '.join(missing)})")
         print()
-    extra = [r for r in rows if not any(r["model"] in ms for _, ms in tables.values())]
+    listed = {r.model for t in tables for r in t.rows}
+    extra = [r for r in rows if r["model"] not in listed]
     if extra:
         print(format_table("other zoo models", extra, base))
 
 
-def _delta(value, ref):
-    return f"{100.0 * (value - ref) / ref:+.2f}" if ref else "-"
+def _values(profile):
+    return {key: (float(profile[key]), None) for key, *_ in COMPLEXITY_COLUMNS}
 
 
 def format_table(title, rows, base):
-    """Markdown table: params (M), GFLOPs, size (MB), each with its change against ``base``."""
-    head = f"| model | params (M) | Δparams % | GFLOPs | ΔGFLOPs % | size (MB) | Δsize % |"
-    lines = ([f"### {title}" + (f" (nc={rows[0]['nc']}, imgsz={rows[0]['imgsz']}, Δ vs {BASELINE})" if rows else ""), ""]
-             if title else [])
-    lines += [head, "|---|---:|---:|---:|---:|---:|---:|"]
-    for r in rows:
-        b = base or r
-        lines.append(
-            f"| {r['model']} | {r['params'] / 1e6:.3f} | {_delta(r['params'], b['params'])} | {r['gflops']:.3f} | "
-            f"{_delta(r['gflops'], b['gflops'])} | {r['size_mb']:.2f} | {_delta(r['size_mb'], b['size_mb'])} |"
-        )
+    """Markdown: params (M), GFLOPs, size (MB), each with its Δ% against ``base`` (the ablation report's layout)."""
+    lines = ([f"### {title}" + (f" (nc={rows[0]['nc']}, imgsz={rows[0]['imgsz']}, Δ vs {BASELINE})" if rows else ""),
+              ""] if title else [])
+    lines += delta_table([(r["model"], _values(r), r is base) for r in rows], COMPLEXITY_COLUMNS,
+                         _values(base) if base else None)
     return "\n".join(lines)

@@ -7,6 +7,6 @@ from gnv2.models import block, conv, head  # noqa: F401  (registration)
 from gnv2.models import attention, downsample, efficientnet, ghostnetv2  # noqa: F401  (registration)
 from gnv2.models import timm_backbone, vanillanet, yolov10  # noqa: F401  (registration)
 from gnv2.models.registry import register, registered_names
-from gnv2.models.zoo import PAPER_TABLES, build_model, list_models, resolve
+from gnv2.models.zoo import build_model, list_models, resolve
 
-__all__ = ["build_model", "list_models", "resolve", "register", "registered_names", "PAPER_TABLES"]
+__all__ = ["build_model", "list_models", "resolve", "register", "registered_names"]

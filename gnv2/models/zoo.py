@@ -14,16 +14,6 @@ from gnv2.utils.errors import ConfigError, UserError
 MODELS_DIR = Path(__file__).resolve().parents[1] / "configs" / "models"
 _SCALED = re.compile(r"^(?P<family>[a-z]+v?\d+)(?P<scale>[nsmlx])(?P<rest>(-.*)?)$")
 
-# The paper's tables (GNV2, cowshed inspection robots) as zoo names, in the paper's row order.
-PAPER_TABLES = {
-    "table3": ("Backbones", ["yolov8s", "yolov8s-vanillanet", "yolov8s-efficientnet", "yolov8s-ghostnetv2"]),
-    "table4": ("Attention on GNV2*", ["yolov8s-ghostnetv2", "yolov8s-ghostnetv2-ese", "yolov8s-ghostnetv2-mhsa",
-                                      "yolov8s-ghostnetv2-eca", "yolov8s-ghostnetv2-cbam"]),
-    "table5": ("Downsampling on GNV2*-CBAM", ["yolov8s-ghostnetv2-cbam", "yolov8s-ghostnetv2-cbam-adown",
-                                              "yolov8s-ghostnetv2-cbam-rfcaconv", "gnv2"]),
-    "table6": ("YOLO series", ["yolov5n", "yolov5s", "yolov8n", "yolov8s", "yolov10n", "yolov10s", "gnv2"]),
-}
-
 
 @lru_cache(maxsize=1)
 def aliases():

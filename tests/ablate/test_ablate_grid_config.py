@@ -11,27 +11,32 @@ from gnv2.utils.errors import ConfigError
 ABLATION = Path(__file__).resolve().parents[2] / "gnv2" / "configs" / "ablation"
 BASELINES = {"table3": "yolov8s", "table4": "yolov8s-ghostnetv2", "table5": "yolov8s-ghostnetv2-cbam",
              "table6": "yolov8s"}
+# The paper's Tables 3-6 (title, rows in the paper's order) as zoo names: what the grid files must say.
+PAPER = {
+    "table3": ("Backbones", ["yolov8s", "yolov8s-vanillanet", "yolov8s-efficientnet", "yolov8s-ghostnetv2"]),
+    "table4": ("Attention on GNV2*", ["yolov8s-ghostnetv2", "yolov8s-ghostnetv2-ese", "yolov8s-ghostnetv2-mhsa",
+                                      "yolov8s-ghostnetv2-eca", "yolov8s-ghostnetv2-cbam"]),
+    "table5": ("Downsampling on GNV2*-CBAM", ["yolov8s-ghostnetv2-cbam", "yolov8s-ghostnetv2-cbam-adown",
+                                              "yolov8s-ghostnetv2-cbam-rfcaconv", "gnv2"]),
+    "table6": ("YOLO series", ["yolov5n", "yolov5s", "yolov8n", "yolov8s", "yolov10n", "yolov10s", "gnv2"]),
+}
 
 
 @pytest.mark.parametrize("name", sorted(BASELINES))
 def test_table_files_are_the_paper_tables(name):
-    from gnv2.models import PAPER_TABLES
-
     grid = load_grid(ABLATION / f"{name}.yaml")
     (table,) = grid.tables
     assert table.name == name
-    assert [r.model for r in table.rows] == PAPER_TABLES[name][1]
+    assert [r.model for r in table.rows] == PAPER[name][1]
     assert table.baseline == BASELINES[name]
-    assert table.title == PAPER_TABLES[name][0]
+    assert table.title == PAPER[name][0]
 
 
 def test_paper_grid_has_four_tables_and_16_distinct_runs():
-    from gnv2.models import PAPER_TABLES
-
     grid = load_grid(ABLATION / "paper.yaml")
     assert [t.name for t in grid.tables] == ["table3", "table4", "table5", "table6"]
     runs, layout = expand(grid)
-    distinct = {m for _, models in PAPER_TABLES.values() for m in models}
+    distinct = {m for _, models in PAPER.values() for m in models}
     assert len(distinct) == 16
     assert sorted(r.model for r in runs) == sorted(distinct)
     # a recurring baseline is one run shared by the rows of both tables

@@ -177,17 +177,17 @@ def test_merge_prefers_the_most_finished_state(tmp_path, data):
 
 
 def test_profile_only_paper_grid_measures_each_distinct_model_once(tmp_path):
-    from gnv2.models import PAPER_TABLES
+    from gnv2.ablate.grid import PAPER_GRID as paper, load_grid
 
-    paper = Path(__file__).resolve().parents[2] / "configs" / "ablation" / "paper.yaml"
+    tables = {t.name: [r.model for r in t.rows] for t in load_grid(paper).tables}
     profiler = FakeProfiler()
     result = ablate(paper, out=tmp_path / "p", profile_only=True, profiles=ProfileCache(tmp_path / "p" / "_profiles",
                     profiler=profiler), log=lambda *_: None)
-    distinct = {m for _, ms in PAPER_TABLES.values() for m in ms}
+    distinct = {m for ms in tables.values() for m in ms}
     assert sorted(c[0] for c in profiler.calls) == sorted(distinct)
     assert {c[1:] for c in profiler.calls} == {(2, 640)}
     md = (tmp_path / "p" / "report.md").read_text()
-    for table, (_, models) in PAPER_TABLES.items():
+    for table, models in tables.items():
         cells = table_cells(md, table)
         assert cells["__header__"] == ["model", "params (M)", "Δ%", "GFLOPs", "Δ%", "size (MB)", "Δ%", "status"]
         base = profiler(BASELINES[table])

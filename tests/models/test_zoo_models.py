@@ -28,12 +28,12 @@ ZOO = one_name_per_yaml()
 
 
 def test_zoo_covers_every_yaml_and_the_paper_tables():
-    from gnv2.models import PAPER_TABLES
+    from gnv2.ablate.grid import PAPER_GRID, load_grid
     from gnv2.models.zoo import MODELS_DIR
 
     assert len(ZOO) == len(list(MODELS_DIR.glob("*.yaml"))) - 1  # every file but aliases.yaml
     known = set(list_models())
-    assert all(m in known for _, models in PAPER_TABLES.values() for m in models)
+    assert all(r.model in known for t in load_grid(PAPER_GRID).tables for r in t.rows)
     assert resolve("gnv2")[0] == resolve("yolov8s-ghostnetv2-cbam-scdown")[0]
 
 

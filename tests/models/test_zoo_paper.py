@@ -6,7 +6,7 @@ import argparse
 import pytest
 
 from gnv2 import build_model
-from gnv2.models import PAPER_TABLES
+from gnv2.ablate.grid import PAPER_GRID, load_grid
 from gnv2.models.profile import count_params, profile_model
 from zoo_testing import one_torch_thread  # noqa: F401
 
@@ -89,10 +89,15 @@ def test_cli_profile_all_prints_the_four_tables(capsys, monkeypatch):
     out = capsys.readouterr().out
     assert "not in this zoo" not in out
     sections = out.split("### ")[1:]
-    assert len(sections) >= len(PAPER_TABLES)
-    for (key, (title, models)), section in zip(PAPER_TABLES.items(), sections):
-        assert section.startswith(f"{key}: {title}")
-        lines = [line for line in section.splitlines() if line.startswith("| ") and "model" not in line]
-        rows = [line.split("|")[1].strip() for line in lines]
-        assert rows == models
-        assert "Δparams %" in section and "ΔGFLOPs %" in section and "Δsize %" in section
+    tables = load_grid(PAPER_GRID).tables
+    assert len(sections) >= len(tables)
+    for table, section in zip(tables, sections):
+        assert section.startswith(f"{table.name}: {table.title}")
+        lines = [line.split("|")[1:-1] for line in section.splitlines() if line.startswith("| ")]
+        assert [c.strip() for c in lines[0]] == ["model", "params (M)", "Δ%", "GFLOPs", "Δ%", "size (MB)", "Δ%"]
+        assert [cells[0].strip() for cells in lines[1:]] == [r.model for r in table.rows]
+        base = stub("yolov8s")
+        for cells in lines[1:]:
+            p = stub(cells[0].strip())
+            want = "—" if p["model"] == "yolov8s" else f"{100 * (p['params'] - base['params']) / base['params']:+.2f}"
+            assert cells[2].strip() == want  # Δ% against yolov8s in every table
