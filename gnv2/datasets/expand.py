@@ -22,7 +22,7 @@ from gnv2.datasets.check import check_samples
 from gnv2.datasets.config import label_path_for, load_data_config
 from gnv2.datasets.imageio import encode_image, read_image
 from gnv2.datasets.labels import format_label_lines, pixel_to_normalized
-from gnv2.datasets.yolo_writer import LOG, data_yaml_text
+from gnv2.datasets.yolo_writer import LOG, data_yaml_text, holdout, require_empty_out
 from gnv2.utils.errors import UserError
 from gnv2.utils.fileio import atomic_write_text
 
@@ -40,9 +40,7 @@ def split_sources(cfg, val_fraction, seed):
         if leaked:
             LOG.warning("%d images are in both train and val; they stay in val only", len(leaked))
         return [p for p in train if p not in leaked], val
-    fraction = 0.2 if val_fraction is None else val_fraction
-    order = np.random.default_rng(seed).permutation(len(train))
-    held = set(order[: int(round(len(train) * fraction))].tolist())
+    held = holdout(len(train), 0.2 if val_fraction is None else val_fraction, seed)
     return [p for i, p in enumerate(train) if i not in held], [p for i, p in enumerate(train) if i in held]
 
 
@@ -97,11 +95,6 @@ def _write_output(record, stem, op, op_seed, out, min_visibility):
     return image_dst.relative_to(out).as_posix()
 
 
-def _check_out(out: Path):
-    if out.exists() and any(out.iterdir()):
-        raise UserError(f"{out}: output folder is not empty; choose a new --out")
-
-
 def expand_dataset(data, out, factor: int = 5, seed: int = 0, val_fraction=None,
                    min_visibility: float = DEFAULT_MIN_VISIBILITY, workers: int = 4) -> dict:
     """Split first, expand train ``factor`` times, copy val/test untouched; returns a summary dict."""
@@ -109,7 +102,7 @@ def expand_dataset(data, out, factor: int = 5, seed: int = 0, val_fraction=None,
         raise UserError(f"--factor must be at least 1 (got {factor})")
     cfg = load_data_config(data)
     out = Path(out)
-    _check_out(out)
+    require_empty_out(out)
     train, val = split_sources(cfg, val_fraction, seed)
     records = check_samples(train, cfg["nc"], desc="checking train")
     bad = [r for r in records if not r.ok]

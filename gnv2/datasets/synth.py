@@ -18,6 +18,7 @@ from tqdm import tqdm
 from gnv2.datasets.imageio import encode_image
 from gnv2.datasets.labels import format_label_lines, pixel_to_normalized
 from gnv2.datasets.synth_objects import draw_cow, draw_person, mask_box
+from gnv2.datasets.yolo_writer import holdout, require_empty_out
 from gnv2.utils.errors import UserError
 
 NAMES = ("person", "cow")
@@ -210,9 +211,9 @@ def _data_yaml(val: bool) -> str:
 def _prepare_out(out: Path):
     """Refuse to write into a folder that holds something other than an earlier synthetic set."""
     yaml_file = out / "data.yaml"
-    if out.exists() and any(out.iterdir()):
-        if not (yaml_file.is_file() and yaml_file.read_text().startswith(MARKER)):
-            raise UserError(f"{out}: folder is not empty and is not a gnv2 synthetic dataset; choose another --out")
+    if not (yaml_file.is_file() and yaml_file.read_text().startswith(MARKER)):
+        require_empty_out(out, "folder is not empty and is not a gnv2 synthetic dataset")
+    else:
         for sub in ("images", "labels"):
             for f in sorted((out / sub).rglob("*"), reverse=True):
                 f.unlink() if f.is_file() else f.rmdir()
@@ -220,24 +221,24 @@ def _prepare_out(out: Path):
 
 def generate(out_dir, n: int = 500, imgsz: int = 320, seed: int = 0, val_fraction: float = 0.2,
              workers: int = 4) -> Path:
-    """Write ``n`` barn images with labels (every ``round(1/val_fraction)``-th one to val) and a data.yaml."""
+    """Write ``n`` barn images with labels (``val_fraction`` of them held out as val, seeded) and a data.yaml."""
     if n < 1 or imgsz < 32:
         raise UserError(f"synth needs n >= 1 and imgsz >= 32 (got n={n}, imgsz={imgsz})")
     out = Path(out_dir)
     _prepare_out(out)
-    every = max(2, round(1 / val_fraction)) if val_fraction > 0 else 0
+    val = holdout(n, val_fraction, seed)
     for split in ("train", "val"):
         (out / "images" / split).mkdir(parents=True, exist_ok=True)
         (out / "labels" / split).mkdir(parents=True, exist_ok=True)
 
     def write(i):
         img, classes, boxes = render_scene(seed, i, imgsz)
-        split = "val" if every and i % every == every - 1 else "train"
+        split = "val" if i in val else "train"
         (out / "images" / split / f"{i:05d}.jpg").write_bytes(encode_image(img, ".jpg", quality=90))
         text = format_label_lines(classes, pixel_to_normalized(boxes, imgsz, imgsz))
         (out / "labels" / split / f"{i:05d}.txt").write_text(text)
 
     with ThreadPoolExecutor(max(1, workers)) as pool:
         list(tqdm(pool.map(write, range(n)), total=n, desc="synth", leave=False, disable=n < 200))
-    (out / "data.yaml").write_text(_data_yaml(bool(every)))
+    (out / "data.yaml").write_text(_data_yaml(bool(val)))
     return out / "data.yaml"

@@ -44,15 +44,29 @@ def clean_boxes(record: Record):
     return b[keep], [lab for lab, k in zip(record.labels, keep) if k], int((~keep).sum())
 
 
+def require_empty_out(out: Path, why="output folder is not empty"):
+    """Refuse a non-empty ``out``: a dataset written over old files would mix with them unnoticed."""
+    if out.exists() and any(out.iterdir()):
+        raise UserError(f"{out}: {why}; choose a new --out")
+
+
+def holdout(n: int, fraction: float, seed: int) -> set:
+    """The val split of ``n`` items: the first ``round(n * fraction)`` of a permutation seeded by ``seed``.
+
+    The one hold-out rule of converters, ``gnv2 augment`` and ``gnv2 data synth``: the same seed always
+    holds out the same items, and the choice does not depend on file names or order on disk beyond ``n``.
+    """
+    order = np.random.default_rng(seed).permutation(n)
+    return set(order[: int(round(n * fraction))].tolist())
+
+
 def assign_splits(records, val_fraction: float, seed: int):
     """Keep the splits the source defines; otherwise hold out ``val_fraction`` of images, seeded."""
     if any(r.split for r in records):
         for r in records:
             r.split = r.split or "train"
         return
-    n_val = int(round(len(records) * val_fraction))
-    order = np.random.default_rng(seed).permutation(len(records))
-    val = set(order[:n_val].tolist())
+    val = holdout(len(records), val_fraction, seed)
     for i, r in enumerate(records):
         r.split = "val" if i in val else "train"
 
@@ -81,8 +95,7 @@ def write_yolo_dataset(records, names, out, val_fraction=0.2, seed=0) -> dict:
     if not records:
         raise DataError("nothing to convert: no annotated images were found")
     out = Path(out)
-    if out.exists() and any(out.iterdir()):
-        raise UserError(f"{out}: output folder is not empty; choose a new --out")
+    require_empty_out(out)
     index = {n: i for i, n in enumerate(names)}
     assign_splits(records, val_fraction, seed)
     taken, n_boxes, n_dropped = {}, 0, 0

@@ -9,7 +9,7 @@ import torch
 import torch.nn as nn
 import torch.nn.functional as F
 
-from gnv2.models.head import dist2bbox, make_anchors
+from gnv2.models.head import bbox2dist, dist2bbox, make_anchors
 from gnv2.train.assigner import task_aligned_assign
 from gnv2.train.iou import ciou
 
@@ -40,12 +40,6 @@ def pad_targets(targets: torch.Tensor, batch_size: int):
     boxes[image, slot] = rows[:, 2:6]
     mask[image, slot] = True
     return labels, boxes, mask
-
-
-def bbox_to_dist(anchor_points: torch.Tensor, bboxes: torch.Tensor, max_dist: float) -> torch.Tensor:
-    """xyxy boxes -> (left, top, right, bottom) distances from the anchor, clamped inside the DFL bins."""
-    x1y1, x2y2 = bboxes.chunk(2, -1)
-    return torch.cat((anchor_points - x1y1, x2y2 - anchor_points), -1).clamp_(0, max_dist - 0.01)
 
 
 def distribution_focal_loss(pred_dist: torch.Tensor, target: torch.Tensor) -> torch.Tensor:
@@ -117,7 +111,7 @@ class DetectionLoss(nn.Module):
         weight = assigned.scores.sum(-1)[fg].unsqueeze(-1)
         iou = ciou(pred_bboxes[fg], target_bboxes[fg]).unsqueeze(-1)
         loss_box = ((1.0 - iou) * weight).sum() / score_sum
-        target_dist = bbox_to_dist(anchor_points, target_bboxes, self.reg_max - 1)
+        target_dist = bbox2dist(anchor_points, target_bboxes, self.reg_max - 1)  # inside the DFL's bins
         pred_fg = pred_dist[fg].view(-1, 4, self.reg_max)
         loss_dfl = (distribution_focal_loss(pred_fg, target_dist[fg]) * weight).sum() / score_sum
         return loss_box, loss_dfl
