@@ -6,7 +6,7 @@ shape allows. The B0 stage table below is the paper's Table 1; ``width``/``depth
 multipliers (channels rounded to multiples of 8, repeats rounded up). Stochastic depth is left out: it is a
 training regulariser, not part of the architecture, and our trainer has no per-block drop schedule.
 
-Row: ``EfficientNet`` [width, depth, taps] returns the last block of each tapped stage (default: the stride
+Row: ``EfficientNet`` [width, taps, depth] returns the last block of each tapped stage (default: the stride
 8/16/32 stage ends, 40/112/320 channels at width 1.0) for ``Index`` rows; it ignores the YOLO scale.
 """
 
@@ -51,20 +51,17 @@ class MBConv(nn.Module):
 class EfficientNet(WholeBackbone, nn.Module):
     """EfficientNet-B0-layout feature extractor (stem 3x3/2 32 ch, seven MBConv stages), tapped at ``taps``."""
 
-    def __init__(self, width=1.0, depth=1.0, taps=(2, 4, 6)):
+    def __init__(self, width=1.0, taps=(2, 4, 6), depth=1.0):
         super().__init__()
         c_in = round_channels(32 * width, 8)
         self.stem = Conv(3, c_in, 3, 2, act=nn.SiLU())
-        stages, self.channels = [], []
+        blocks, self.channels = [], []
         for expand, k, s, c, n in EFFICIENTNET_B0_STAGES[: max(taps) + 1]:
             c_out = round_channels(c * width, 8)
-            blocks = [MBConv(c_in if i == 0 else c_out, c_out, k, s if i == 0 else 1, expand)
-                      for i in range(int(math.ceil(n * depth)))]
-            stages.append(nn.Sequential(*blocks))
+            stage = [MBConv(c_in if i == 0 else c_out, c_out, k, s if i == 0 else 1, expand)
+                     for i in range(int(math.ceil(n * depth)))]
+            blocks.append(nn.Sequential(*stage))
             self.channels.append(c_out)
             c_in = c_out
-        self.stages = nn.ModuleList(stages)
+        self.blocks = nn.ModuleList(blocks)  # one per stage
         self.taps = tuple(taps)
-
-    def forward(self, x):
-        return self.run_tapped(x, self.stages)

@@ -145,6 +145,3 @@ class GhostNetV2(WholeBackbone, nn.Module):
             self.channels.append(c_out)
         self.blocks = nn.ModuleList(blocks)
         self.taps = tuple(taps)
-
-    def forward(self, x):
-        return self.run_tapped(x, self.blocks)

@@ -91,7 +91,12 @@ class SameChannels:
 
 
 class WholeBackbone:
-    """A backbone as one row: it takes the RGB image and returns several maps (``tap_channels`` wide)."""
+    """A backbone as one row ``[width (timm: the model name), taps, family options...]``.
+
+    It takes the RGB image, runs ``stem`` then ``blocks`` (``channels`` wide each: GhostNetV2's bottlenecks,
+    EfficientNet's and VanillaNet's stages) and returns the outputs of the blocks ``taps`` names, which
+    ``Index`` rows then pick; one signature and one forward for every family.
+    """
 
     @classmethod
     def from_row(cls, ch, args, n, scale):
@@ -100,17 +105,14 @@ class WholeBackbone:
         m = cls(*args)
         return m, list(m.tap_channels)
 
-    taps = None  # indices of the blocks whose outputs the row returns (None: every block's)
-
     @property
     def tap_channels(self):
-        return list(self.channels) if self.taps is None else [self.channels[i] for i in self.taps]
+        return [self.channels[i] for i in self.taps]
 
-    def run_tapped(self, x, blocks):
-        """``self.stem``, then ``blocks`` in turn; the outputs of the tapped ones."""
+    def forward(self, x):
         x, out = self.stem(x), []
-        for i, block in enumerate(blocks):
+        for i, block in enumerate(self.blocks):
             x = block(x)
-            if self.taps is None or i in self.taps:
+            if i in self.taps:
                 out.append(x)
         return out

@@ -1,12 +1,13 @@
 """Any timm model as a backbone row, so users can start from ImageNet-pretrained weights.
 
-Rows (the first row of a backbone; ``Index`` rows then pick P3/P4/P5):
-    - [-1, 1, timm:resnet18, [True]]            # args: [pretrained]
-    - [-1, 1, TimmBackbone, [resnet18, True]]   # the same, with the name as an argument
+Rows (the first row of a backbone; ``Index`` rows then pick P3/P4/P5), in the backbone row signature
+``[name (in the width's place), taps, pretrained]``:
+    - [-1, 1, TimmBackbone, [resnet18, null, True]]   # taps null: the first map at each of strides 8, 16, 32
+    - [-1, 1, timm:resnet18, [[2, 3, 4], True]]       # the same, the name bound by the prefix
 
-The model is created with ``features_only=True`` and the maps whose ``feature_info`` reduction is 8, 16 and
-32 are returned. timm is an optional extra (``pip install 'gnv2[timm]'``); nothing else in gnv2 needs it.
-``pretrained`` defaults to False: downloading weights is something a user asks for, never a side effect.
+The model is created with ``features_only=True``; taps index its ``feature_info`` maps. timm is an optional
+extra (``pip install 'gnv2[timm]'``); nothing else in gnv2 needs it. ``pretrained`` defaults to False:
+downloading weights is something a user asks for, never a side effect.
 """
 
 from torch import nn
@@ -27,27 +28,31 @@ def import_timm():
 
 @register
 class TimmBackbone(WholeBackbone, nn.Module):
-    """A timm ``features_only`` model returning its stride ``strides`` maps (default 8, 16, 32)."""
+    """A timm ``features_only`` model returning its ``taps`` maps (default: the first at strides 8, 16, 32).
 
-    def __init__(self, name, pretrained=False, strides=(8, 16, 32)):
+    timm runs its own stages, so only ``forward`` differs from the other backbones: it taps timm's maps.
+    """
+
+    def __init__(self, name, taps=None, pretrained=False):
         super().__init__()
         timm = import_timm()
         self.body = timm.create_model(str(name), pretrained=bool(pretrained), features_only=True)
         reductions = list(self.body.feature_info.reduction())
-        missing = [s for s in strides if s not in reductions]
-        if missing:
-            raise ValueError(f"timm model {name!r} has no feature maps at stride {missing} (it has {reductions})")
-        self.picks = [reductions.index(s) for s in strides]
-        all_channels = list(self.body.feature_info.channels())
-        self.channels = [all_channels[i] for i in self.picks]
+        self.channels = list(self.body.feature_info.channels())
+        if taps is None:
+            missing = [s for s in (8, 16, 32) if s not in reductions]
+            if missing:
+                raise ValueError(f"timm model {name!r} has no feature maps at stride {missing} (it has {reductions})")
+            taps = [reductions.index(s) for s in (8, 16, 32)]
+        self.taps = tuple(int(t) for t in taps)
 
     def forward(self, x):
         feats = self.body(x)
-        return [feats[i] for i in self.picks]
+        return [feats[i] for i in self.taps]
 
 
 class TimmRow:
-    """What a ``timm:<name>`` row resolves to: TimmBackbone with the name bound, args = [pretrained]."""
+    """What a ``timm:<name>`` row resolves to: TimmBackbone with the name bound, args = [taps, pretrained]."""
 
     def __init__(self, name):
         self.name = name

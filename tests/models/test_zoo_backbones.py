@@ -13,7 +13,7 @@ from gnv2.models.efficientnet import MBConv, EfficientNet
 from gnv2.models.ghostnetv2 import C2fGhostV2, GhostBottleneckV2, GhostConvV2, GhostNetV2
 from gnv2.models.layers import round_channels
 from gnv2.models.registry import get_module
-from gnv2.models.vanillanet import VanillaBlock, VanillaNet, set_deep_training
+from gnv2.models.vanillanet import VanillaBlock, VanillaNet
 from gnv2.utils.errors import ConfigError
 from zoo_testing import fused_matches, n_params, one_torch_thread  # noqa: F401
 
@@ -109,25 +109,11 @@ def test_vanillanet_fused_deploy_form_equals_training_form():
     assert sum(isinstance(c, nn.Conv2d) for c in m.modules()) == 2 * len(blocks)
 
 
-def test_vanillanet_deep_training_keeps_the_pair_until_linear():
-    torch.manual_seed(0)
-    m = VanillaNet(0.0625)
-    set_deep_training(m, 0.3)
-    assert all(float(b.act_learn) == pytest.approx(0.3) for b in m.modules() if isinstance(b, VanillaBlock))
-    x = torch.rand(1, 3, 64, 64)
-    assert fused_matches(m, x)  # BN folded, the non-linear pair kept
-    assert all(b.conv2 is not None for b in m.modules() if isinstance(b, VanillaBlock))
-    block = VanillaBlock(8, 8, 16, pool=2)
-    set_deep_training(block, 0.0)  # start of deep training: a real ReLU between the two convs
-    z = torch.randn(1, 8, 4, 4)
-    assert torch.allclose(block.conv2(block.conv1(z).relu()), block.conv2(torch.maximum(block.conv1(z), 0 * z)))
-
-
 def test_vanillanet_series_activation_and_strides():
     m = VanillaNet(0.125)
     maps = m(torch.zeros(1, 3, 64, 96))
     assert [tuple(t.shape[1:]) for t in maps] == [(128, 8, 12), (256, 4, 6), (512, 2, 3)]
-    act = m.stages[0].act
+    act = m.blocks[0].act
     assert act.mix.conv.kernel_size == (7, 7) and act.mix.conv.groups == 128  # n=3: (2n+1)^2 depthwise
 
 
@@ -135,7 +121,7 @@ def test_vanillanet_series_activation_and_strides():
 
 def test_efficientnet_b0_stage_table_matches_published_size():
     """EfficientNet-B0 has 5,288,548 params; minus its 1280-ch head conv (+BN) and 1000-way classifier."""
-    m = EfficientNet(1.0, 1.0)
+    m = EfficientNet(1.0)  # taps 2 / 4 / 6: all seven stages, at depth 1.0
     assert m.channels == [16, 24, 40, 80, 112, 192, 320]
     assert n_params(m) == 5_288_548 - (320 * 1280 + 2 * 1280) - (1280 * 1000 + 1000)
     maps = m(torch.zeros(1, 3, 64, 64))
@@ -149,11 +135,34 @@ def test_mbconv_se_width_and_residual():
     assert not MBConv(24, 40, k=5, s=2).residual
 
 
+# --- the one row signature -------------------------------------------------------------------------------
+
+def test_every_backbone_row_is_width_then_taps_and_returns_the_tapped_blocks():
+    import inspect
+
+    from gnv2.models.registry import WholeBackbone, registered_names
+
+    rows = [get_module(n) for n in registered_names() if issubclass(get_module(n), WholeBackbone)]
+    assert sorted(b.__name__ for b in rows) == ["EfficientNet", "GhostNetV2", "TimmBackbone", "VanillaNet"]
+    assert all(list(inspect.signature(b.__init__).parameters)[2] == "taps" for b in rows)
+    torch.manual_seed(0)
+    for m in (GhostNetV2(0.5, (2, 4)), EfficientNet(0.25, (1, 3)), VanillaNet(0.0625, (0, 2))):
+        x = torch.rand(1, 3, 64, 64)
+        maps = m.eval()(x)
+        assert len(maps) == 2 and [t.shape[1] for t in maps] == m.tap_channels
+        with torch.no_grad():  # the taps are the outputs of those blocks, run in order after the stem
+            y, outs = m.stem(x), []
+            for block in m.blocks:
+                y = block(y)
+                outs.append(y)
+            assert all(torch.equal(a, outs[i]) for a, i in zip(maps, m.taps))
+
+
 # --- timm (optional) ---------------------------------------------------------------------------------------
 
 TIMM_YAML = """nc: 2
 backbone:
-  - [-1, 1, timm:fakenet, [False]]
+  - [-1, 1, timm:fakenet, [[2, 3, 4], False]]
   - [0, 1, Index, [0]]
   - [0, 1, Index, [1]]
   - [0, 1, Index, [2]]
@@ -187,7 +196,7 @@ def test_timm_row_without_timm_is_a_clear_config_error(tmp_path, monkeypatch):
         build_model(str(path))
 
 
-def test_timm_row_picks_stride_8_16_32_maps(tmp_path, monkeypatch):
+def test_timm_row_taps_its_maps_like_every_backbone_row(tmp_path, monkeypatch):
     calls = []
     fake = types.SimpleNamespace(create_model=lambda name, **kw: calls.append((name, kw)) or FakeFeatures())
     monkeypatch.setitem(sys.modules, "timm", fake)
@@ -195,7 +204,11 @@ def test_timm_row_picks_stride_8_16_32_maps(tmp_path, monkeypatch):
     path.write_text(TIMM_YAML)
     m = build_model(str(path))
     assert calls[0] == ("fakenet", {"pretrained": False, "features_only": True})
-    assert m.layers[0].channels == [24, 32, 48] and m.stride.tolist() == [8.0, 16.0, 32.0]
+    assert m.layers[0].tap_channels == [24, 32, 48] and m.stride.tolist() == [8.0, 16.0, 32.0]
+    from gnv2.models.timm_backbone import TimmBackbone
+
+    default = TimmBackbone("fakenet")  # taps None: the first map at each of strides 8, 16, 32
+    assert default.taps == (2, 3, 4) and [t.shape[1] for t in default(torch.zeros(1, 3, 64, 64))] == [24, 32, 48]
     assert get_module("timm:anything") is not None and get_module("nottimm:x") is None
 
 
@@ -204,5 +217,5 @@ def test_real_timm_backbone():
     from gnv2.models.timm_backbone import TimmBackbone
 
     m = TimmBackbone("resnet18", pretrained=False)
-    assert m.channels == [128, 256, 512]
+    assert m.tap_channels == [128, 256, 512]
     assert [t.shape[-1] for t in m(torch.zeros(1, 3, 64, 64))] == [8, 4, 2]

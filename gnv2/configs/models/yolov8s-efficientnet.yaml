@@ -10,7 +10,7 @@ scales: # depth, width, max_channels (YOLOv8s): they scale the neck and head row
 scale: s
 
 backbone:
-  - [-1, 1, EfficientNet, [0.5, 1.0, [2, 4, 6]]]  # 0  EfficientNet-B0 table: width, depth, taps (stage indices)
+  - [-1, 1, EfficientNet, [0.5, [2, 4, 6], 1.0]]  # 0  EfficientNet-B0 table: width, taps (stage indices), depth
   - [0, 1, Index, [0]]                            # 1  P3: stage 3 end, 24 ch, stride 8
   - [0, 1, Index, [1]]                            # 2  P4: stage 5 end, 56 ch, stride 16
   - [0, 1, Index, [2]]                            # 3  P5: stage 7 end, 160 ch, stride 32

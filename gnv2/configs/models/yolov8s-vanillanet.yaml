@@ -10,7 +10,7 @@ scales: # depth, width, max_channels (YOLOv8s): they scale the neck and head row
 scale: s
 
 backbone:
-  - [-1, 1, VanillaNet, [0.125, 3]]  # 0  VanillaNet-5: width x (512..4096), series activation n=3 (7x7)
+  - [-1, 1, VanillaNet, [0.125, [0, 1, 2], 3]]  # 0  VanillaNet-5: width x (512..4096), taps (stages), act n=3 (7x7)
   - [0, 1, Index, [0]]               # 1  P3: 128 ch, stride 8
   - [0, 1, Index, [1]]               # 2  P4: 256 ch, stride 16
   - [0, 1, Index, [2]]               # 3  P5: 512 ch, stride 32
