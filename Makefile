@@ -20,10 +20,8 @@ demo: $(STAMP)
 	  --epochs 5 --imgsz 96 --batch 16 --workers 1 --set optimizer=AdamW --set lr0=0.002 --set nbs=16 \
 	  --set warmup_epochs=1 --set warmup_min_iters=0 --set close_mosaic=2 --set plots=false || status=$$?; \
 	cat demo/table6/report.md; echo; echo "demo report: demo/table6/report.md (+ results.csv/json, curves_table6.png, complexity.png)"; \
-	if $(BIN)/gnv2 export --help >/dev/null 2>&1; then \
-	  $(BIN)/gnv2 export --weights demo/table6/table6-gnv2-s0/train/weights/best.pt --format onnx \
-	    --data demo/data/data.yaml --out demo/gnv2.onnx || echo "demo: ONNX export failed (the grid report above stands)"; \
-	else echo "demo: gnv2 export not available; ONNX export skipped"; fi; \
+	$(BIN)/gnv2 export --weights demo/table6/table6-gnv2-s0/train/weights/best.pt --format onnx \
+	  --data demo/data/data.yaml --out demo/gnv2.onnx || echo "demo: ONNX export failed (the grid report above stands)"; \
 	exit $$status
 
 test: $(STAMP)

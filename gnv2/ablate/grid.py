@@ -45,9 +45,6 @@ class Grid:
     tables: tuple
     source: str
 
-    def table(self, name):
-        return next(t for t in self.tables if t.name == name)
-
 
 class _Map(dict):
     """A mapping that remembers the line it started on."""

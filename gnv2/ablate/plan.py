@@ -27,6 +27,7 @@ class RunSpec:
     members: list = field(default_factory=list)  # [(table, label)] rows whose numbers this run gives
 
     def describe(self) -> dict:
+        """What row.json records of the run."""
         return {"run_id": self.run_id, "model": self.model, "label": self.label, "seed": self.seed,
                 "settings": self.settings, "members": [list(m) for m in self.members]}
 

@@ -108,7 +108,7 @@ class GridRunner:
             state = read_row(row_dir)
             if state.get("status") in ("done", "running"):
                 return "skipped"
-            state.update(self._identity(spec), status="profiled", error=None)
+            state.update(spec.describe(), nc=self.nc, status="profiled", error=None)
             try:
                 state["profile"] = self.profiles.get(spec.model, self.nc, self._imgsz(spec))
             except Exception as e:  # noqa: BLE001 - the row is recorded, the grid goes on
@@ -145,7 +145,7 @@ class GridRunner:
             write_row(row_dir, state)
             self.log(f"  {state['error']}")
             return "failed"
-        state.update(self._identity(spec), fingerprint=fp, status="running", error=None,
+        state.update(spec.describe(), nc=self.nc, fingerprint=fp, status="running", error=None,
                      attempts=int(state.get("attempts", 0)) + 1, host=HOST, started=time.time())
         write_row(row_dir, state)
         try:
@@ -197,10 +197,6 @@ class GridRunner:
         return run_dir
 
     # ------------------------------------------------------------------------------ helpers
-    def _identity(self, spec) -> dict:
-        return {"run_id": spec.run_id, "model": spec.model, "label": spec.label, "seed": spec.seed,
-                "settings": spec.settings, "members": [list(m) for m in spec.members], "nc": self.nc}
-
     @staticmethod
     def _imgsz(spec) -> int:
         return int(resolve_config(**spec.settings)["imgsz"])

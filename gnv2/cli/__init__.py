@@ -34,12 +34,7 @@ def build_parser():
     parser = _Parser(prog="gnv2", description="Barn-robot detector training, ablation and export.")
     sub = parser.add_subparsers(dest="command", required=True, parser_class=_Parser)
     for name, (module_name, help_text) in COMMANDS.items():
-        try:
-            module = importlib.import_module(f"gnv2.cli.{module_name}")
-        except ModuleNotFoundError as e:
-            if e.name != f"gnv2.cli.{module_name}":
-                raise
-            continue
+        module = importlib.import_module(f"gnv2.cli.{module_name}")
         p = sub.add_parser(name, help=help_text, description=help_text)
         module.add_arguments(p)
         p.set_defaults(_run=module.run)

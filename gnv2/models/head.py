@@ -107,7 +107,10 @@ class Detect(nn.Module):
         return torch.cat((xywh, cls.sigmoid()), 1)
 
     def bias_init(self):
+        self.init_branch_biases(self.cv2, self.cv3)
+
+    def init_branch_biases(self, box_branches, cls_branches):
         """YOLOv8 prior: box logits at 1, class logits at ~5 objects per 640x640 image per level."""
-        for box, cls, s in zip(self.cv2, self.cv3, self.stride.tolist()):
+        for box, cls, s in zip(box_branches, cls_branches, self.stride.tolist()):
             box[-1].bias.data[:] = 1.0
             cls[-1].bias.data[: self.nc] = math.log(5 / self.nc / (640 / s) ** 2)

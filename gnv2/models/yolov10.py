@@ -75,9 +75,11 @@ class C2fCIB(C2f):
     """C2f with CIB inner blocks; row args [c2, shortcut, lk] (lk: large-kernel RepVGGDW in the CIB)."""
 
     def __init__(self, c1, c2, n=1, shortcut=False, lk=False, g=1, e=0.5):
+        self.lk = lk  # read by make_block while C2f builds the blocks
         super().__init__(c1, c2, n, shortcut, g, e)
-        # replace C2f's default bottlenecks (make_block has no room for ``lk``)
-        self.m = nn.ModuleList(CIB(self.c, self.c, shortcut, e=1.0, lk=lk) for _ in range(n))
+
+    def make_block(self, c, shortcut, g):
+        return CIB(c, c, shortcut, e=1.0, lk=self.lk)
 
 
 class Attention(nn.Module):
@@ -154,12 +156,9 @@ class v10Detect(Detect):  # noqa: N801 (the name users know from YOLOv10 configs
         return self.decode(one2one)
 
     def bias_init(self):
-        """Detect's prior on both branch sets (it reads ``cv2``/``cv3``, so point them at each set in turn)."""
+        """Detect's prior on both branch sets."""
         super().bias_init()
-        branches = (self.cv2, self.cv3)
-        self.cv2, self.cv3 = self.one2one_cv2, self.one2one_cv3
-        super().bias_init()
-        self.cv2, self.cv3 = branches
+        self.init_branch_biases(self.one2one_cv2, self.one2one_cv3)
 
     def fuse(self):
         """Deploy form: only the one-to-one branch is kept (the one-to-many branch exists for training)."""

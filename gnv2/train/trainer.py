@@ -196,8 +196,8 @@ class Trainer:
             loss_sum += parts
             count += 1
             mean = loss_sum / count
-            bar.set_postfix_str(f"box {mean[0]:.3f} cls {mean[1]:.3f} dfl {mean[2]:.3f} "
-                                f"n {len(batch['targets'])} {self.cfg['imgsz']}px")
+            bar.set_postfix_str(" ".join(f"{n} {v:.3f}" for n, v in zip(LOSS_NAMES, mean))
+                                + f" n {len(batch['targets'])} {self.cfg['imgsz']}px")
             if self._due_for_save():
                 self.save_last(epoch, i + 1, partial=dict(loss_sum=loss_sum.clone(), count=count,
                                                            elapsed=time.time() - t0))
@@ -218,9 +218,9 @@ class Trainer:
         parts = ddp.all_reduce_mean(parts, self.dist).cpu()
         if not bool(torch.isfinite(parts).all()):
             files = ", ".join(str(p) for p in batch["paths"])
-            raise NonFiniteLossError(
-                f"non-finite loss at epoch {epoch + 1}, batch {i} (box={parts[0]:.4g}, cls={parts[1]:.4g}, "
-                f"dfl={parts[2]:.4g}); batch files: {files}. Check these labels or lower lr0.")
+            values = ", ".join(f"{n}={v:.4g}" for n, v in zip(LOSS_NAMES, parts))
+            raise NonFiniteLossError(f"non-finite loss at epoch {epoch + 1}, batch {i} ({values}); batch files: "
+                                     f"{files}. Check these labels or lower lr0.")
         self.scaler.scale(loss * self.dist.world_size).backward()
         if ni - self.last_opt_step >= accumulate:
             self.optimizer_step()
