@@ -4,7 +4,7 @@ Also the share of the step spent in the task-aligned assigner and in the whole l
 so that where the time goes is visible next to the throughput. Data loading is excluded. Each model and
 size is timed with both conv kernel sets side by side (``direct``: oneDNN for every conv; ``fast``: what
 ``gnv2 train`` uses on CPU: 3x3 stride-1 convs through NNPACK's Winograd, 1xk depthwise weight gradients
-through the transposed problem; see gnv2/models/train_kernels.py), and the ``floor`` column is the step
+through the transposed problem; see gnv2/train/train_kernels.py), and the ``floor`` column is the step
 time if the whole step were 3x the model's forward GFLOPs (thop; convs are nearly all of them: forward,
 input gradient, weight gradient) computed at this machine's measured sgemm peak with nothing else.
 
@@ -22,7 +22,7 @@ import torch  # noqa: E402
 
 from gnv2.models import build_model  # noqa: E402
 from gnv2.models.profile import profile_model  # noqa: E402
-from gnv2.models.train_kernels import use_train_kernels, winograd_available  # noqa: E402
+from gnv2.train.train_kernels import use_train_kernels, winograd_available  # noqa: E402
 from gnv2.train import loss as loss_module  # noqa: E402
 from gnv2.train.ema import ModelEMA  # noqa: E402
 from gnv2.train.loss import build_loss  # noqa: E402

@@ -6,7 +6,6 @@ line on stderr and its exit code; anything else is a bug and keeps its traceback
 
 import argparse
 import importlib
-import os
 import sys
 
 from gnv2.utils.errors import UserError
@@ -41,15 +40,15 @@ def build_parser():
     return parser
 
 
-# commands that train: OpenMP must stop spinning early for the Winograd kernels to pay off, and it
-# reads this when torch loads (see gnv2.models.train_kernels); a value the user set wins.
-TRAINING_COMMANDS = ("train", "ablate")
+TRAINING_COMMANDS = ("train", "ablate")  # their OpenMP set-up happens before torch loads
 
 
 def main(argv=None):
     argv = sys.argv[1:] if argv is None else list(argv)
-    if argv and argv[0] in TRAINING_COMMANDS and "torch" not in sys.modules:
-        os.environ.setdefault("GOMP_SPINCOUNT", "10000")
+    if argv and argv[0] in TRAINING_COMMANDS:
+        from gnv2.train import shorten_openmp_spin
+
+        shorten_openmp_spin()
     parser = build_parser()
     args = parser.parse_args(argv)
     try:

@@ -3,9 +3,21 @@
 ``train(model, data, **overrides) -> run_dir`` is the whole API; ``gnv2 train`` is a thin layer on it.
 """
 
+import os
+import sys
 from pathlib import Path
 
-__all__ = ["train", "find_resume_checkpoint"]
+__all__ = ["train", "find_resume_checkpoint", "shorten_openmp_spin"]
+
+
+def shorten_openmp_spin():
+    """Before torch loads, tell OpenMP to stop spinning early (a value the user set wins).
+
+    OpenMP reads this once, when torch loads, and the Winograd kernels pay off only with it (see
+    ``gnv2.train.train_kernels``); it is why training commands call this before anything imports torch.
+    """
+    if "torch" not in sys.modules:
+        os.environ.setdefault("GOMP_SPINCOUNT", "10000")
 
 
 def find_resume_checkpoint(resume, out="runs/train") -> Path:

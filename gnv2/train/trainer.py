@@ -22,8 +22,8 @@ from gnv2.datasets import build_dataloader, load_data_config
 from gnv2.eval.metrics import fitness, is_new_best
 from gnv2.eval.validate import evaluate
 from gnv2.models.io import read_checkpoint
-from gnv2.models.train_kernels import use_train_kernels, winograd_available, winograd_pays_off
 from gnv2.models.zoo import model_from_config
+from gnv2.runtime.loader import load_model
 from gnv2.train import checkpoint as ckpt_io
 from gnv2.train import ddp
 from gnv2.train.ema import ModelEMA, unwrap
@@ -31,8 +31,8 @@ from gnv2.train.loss import build_loss
 from gnv2.train.optim import (accumulation_steps, apply_warmup, build_optimizer, build_scheduler, lr_lambda,
                               scaled_weight_decay, warmup_iters)
 from gnv2.train.records import LOSS_NAMES, RunFolder, next_run_dir
-from gnv2.runtime.loader import load_model
 from gnv2.train.reporting import write_final_report
+from gnv2.train.train_kernels import use_train_kernels, winograd_available, winograd_pays_off
 from gnv2.utils.errors import ConfigError, UserError
 
 
@@ -52,7 +52,7 @@ def init_seeds(seed: int, deterministic: bool):
 def fast_kernels_for(conv_kernel: str, device_type: str) -> dict:
     """Which fast CPU training kernels to switch on, as keywords of ``use_train_kernels``.
 
-    See gnv2.models.train_kernels for why each helps and when Winograd pays off.
+    See gnv2.train.train_kernels for why each helps and when Winograd pays off.
     """
     choice = str(conv_kernel).lower()
     if device_type != "cpu" or choice == "direct":

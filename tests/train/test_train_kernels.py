@@ -6,8 +6,8 @@ import torch
 from torch import nn
 
 from gnv2.models import build_model
-from gnv2.models.train_kernels import (RowDepthwiseConv2d, WinogradConv2d, use_direct_kernels, use_train_kernels,
-                                       winograd_available, winograd_eligible)
+from gnv2.train.train_kernels import (RowDepthwiseConv2d, WinogradConv2d, use_direct_kernels, use_train_kernels,
+                                      winograd_available, winograd_eligible)
 
 needs_nnpack = pytest.mark.skipif(not winograd_available(), reason="this torch build has no NNPACK")
 
