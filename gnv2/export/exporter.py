@@ -9,8 +9,9 @@ import tempfile
 from pathlib import Path
 
 from gnv2.export.onnx import export_onnx
-from gnv2.export.parity import FP32_TOL, check_parity
+from gnv2.export.parity import FP32_TOL, ParityError, check_parity
 from gnv2.runtime.loader import load_model
+from gnv2.runtime.metadata import sidecar_path
 from gnv2.utils.errors import UserError
 
 FORMATS = ("onnx", "onnx-fp16", "onnx-int8", "engine")
@@ -25,11 +26,12 @@ def default_out(model, weights, fmt):
 
 def export(model, format="onnx", imgsz=None, batch=1, dynamic=False, opset=17, nms=False, data=None, out=None,
            conf=0.25, iou=0.7, max_det=300, calib=None, int8_keep_head=True, parity=True, parity_images=4,
-           progress=True, log=print):
+           progress=True, keep_on_parity_fail=False, log=print):
     """Export ``model`` (DetectionModel, ``.pt`` path or zoo name) to ``format``; returns the written path.
 
     ``nms`` bakes score filtering (``conf``) and NMS (``iou``, ``max_det``) into ONNX graphs. ``data`` is
     the dataset YAML whose images calibrate INT8 (``calib`` frames) and, failing coco256, check parity.
+    A file that fails its parity check is removed (ParityError, exit code 4) unless ``keep_on_parity_fail``.
     """
     if format not in FORMATS:
         raise UserError(f"--format {format!r}: choose one of {', '.join(FORMATS)}")
@@ -50,7 +52,13 @@ def export(model, format="onnx", imgsz=None, batch=1, dynamic=False, opset=17, n
             write_derived(format, fp32, out, deploy, meta, imgsz, batch, dynamic, data, calib, int8_keep_head,
                           progress)
     if parity:
-        log(run_parity(deploy, out, format, imgsz, nms, data, parity_images).line())
+        report = run_parity(deploy, out, format, imgsz, nms, data, parity_images)
+        log(report.line())
+        if report.passed is False and not keep_on_parity_fail:
+            for path in (out, sidecar_path(out)):
+                path.unlink(missing_ok=True)
+            raise ParityError(f"{out}: the export does not compute what the PyTorch model computes (parity line "
+                              "above), so it was removed; pass --keep-on-parity-fail to keep it anyway")
     return out
 
 

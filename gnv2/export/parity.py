@@ -22,9 +22,16 @@ from gnv2.export.images import sample_frames
 from gnv2.runtime.detector import preprocess
 from gnv2.runtime.loader import open_backend
 from gnv2.runtime.nms import postprocess, split_by_image
+from gnv2.utils.errors import UserError
 
 FP32_TOL = 1e-4
 CONFIDENT = 0.25  # the anchors whose boxes a user would see: where FP16/INT8 box errors matter
+
+
+class ParityError(UserError):
+    """An export that fails its parity check: it would deploy numbers the PyTorch model does not compute."""
+
+    exit_code = 4
 
 
 @dataclass

@@ -1,4 +1,5 @@
-"""Every export format round-trips its metadata; TensorRT without tensorrt/CUDA is exit code 3, one line."""
+"""Every export format round-trips its metadata and reports its parity; a file that fails parity is removed
+(exit code 4) unless kept on purpose; TensorRT without tensorrt/CUDA is exit code 3, one line."""
 
 import json
 
@@ -28,7 +29,12 @@ def test_metadata_round_trips(weights, fmt, extra, tmp_path, capsys):
     code, stdout, err = run_cli(["export", "--weights", weights, "--format", fmt, "--imgsz", 64, "--out", out, *extra],
                                 capsys)
     assert code == 0, err
-    assert f"parity {out}" in stdout
+    (line,) = [line for line in stdout.splitlines() if line.startswith(f"parity {out} vs PyTorch on 4 ")]
+    if fmt == "onnx":  # FP32 (and in-graph NMS) are held to a tolerance: the verdict is printed
+        assert line.endswith(" [ok]"), line
+    else:  # FP16/INT8 are judged by mAP: their differences are reported, no verdict
+        diff = float(line.split("max abs diff ")[1].split()[0])
+        assert 0 < diff < float("inf") and "[" not in line, line
     meta = read_metadata(out)
     assert meta["names"] == NAMES and meta["nc"] == 2
     assert meta["stride"] == [8, 16, 32] and meta["imgsz"] == [64, 64]
@@ -43,6 +49,20 @@ def test_metadata_round_trips(weights, fmt, extra, tmp_path, capsys):
         pred = OnnxPredictor(out)
         assert (pred.names, pred.imgsz, pred.stride, pred.end2end) == (NAMES, 64, [8, 16, 32], False)
         assert tuple(pred(torch.rand(3, 3, 64, 64)).shape) == (3, 4 + 2, 64 + 16 + 4)
+
+
+def test_an_export_that_fails_parity_exits_4_and_is_removed_unless_kept(weights, tmp_path, capsys, monkeypatch):
+    monkeypatch.setattr("gnv2.export.exporter.FP32_TOL", -1.0)  # no export can pass a negative tolerance
+    out = tmp_path / "m.onnx"
+    code, stdout, err = run_cli(["export", "--weights", weights, "--imgsz", 64, "--out", out], capsys)
+    assert code == 4 and not out.exists()
+    assert "[FAILS tolerance -1]" in stdout
+    lines = err.strip().splitlines()
+    assert len(lines) == 1 and lines[0].startswith("gnv2 export: error:") and "--keep-on-parity-fail" in lines[0]
+    code, stdout, _ = run_cli(["export", "--weights", weights, "--imgsz", 64, "--out", out, "--keep-on-parity-fail"],
+                              capsys)
+    assert code == 0 and out.is_file() and read_metadata(out)["names"] == NAMES
+    assert "[FAILS tolerance -1]" in stdout
 
 
 def test_engine_sidecar_round_trips(tmp_path):
