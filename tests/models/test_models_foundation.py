@@ -71,12 +71,28 @@ def test_non_square_input_and_strides(yolov8n):
     assert [tuple(m.shape) for m in maps] == [(1, 66, 60, 80), (1, 66, 30, 40), (1, 66, 15, 20)]
 
 
-def test_decoded_boxes_lie_in_input_pixels(yolov8n):
+def test_decoded_boxes_are_the_dfl_expectation_around_each_anchor_in_input_pixels(yolov8n):
+    """Eval output, recomputed by hand from the head's raw maps: per level and cell, each side's distance is
+    the softmax expectation over 16 bins (0..15 cells), measured from the cell centre, times the stride."""
+    head = yolov8n.eval().head
+    feats = []
+    hook = head.register_forward_pre_hook(lambda m, inp: feats.extend(inp[0]))
     with torch.no_grad():
-        y = yolov8n.eval()(torch.rand(2, 3, 320, 320))
-    cx, cy = y[:, 0], y[:, 1]
-    assert cx.min() > -320 and cx.max() < 640 and cy.min() > -320 and cy.max() < 640
-    assert (y[:, 2:4] >= 0).all()
+        y = yolov8n(torch.rand(2, 3, 320, 256))
+        maps = head.forward_maps(feats, head.cv2, head.cv3)
+    hook.remove()
+    boxes, scores = [], []
+    for m, s in zip(maps, (8, 16, 32)):
+        b, _, h, w = m.shape
+        dist = m[:, :64].view(b, 4, 16, h * w).softmax(2).mul(torch.arange(16.0).view(1, 1, 16, 1)).sum(2)
+        gy, gx = torch.meshgrid(torch.arange(h) + 0.5, torch.arange(w) + 0.5, indexing="ij")
+        ax, ay = gx.reshape(-1), gy.reshape(-1)
+        x1, y1, x2, y2 = ax - dist[:, 0], ay - dist[:, 1], ax + dist[:, 2], ay + dist[:, 3]
+        boxes.append(torch.stack(((x1 + x2) / 2, (y1 + y2) / 2, x2 - x1, y2 - y1), 1) * s)
+        scores.append(m[:, 64:].reshape(b, -1, h * w).sigmoid())
+    torch.testing.assert_close(y[:, :4], torch.cat(boxes, 2), atol=1e-3, rtol=1e-5)
+    torch.testing.assert_close(y[:, 4:], torch.cat(scores, 2))
+    assert y.shape[-1] == 40 * 32 + 20 * 16 + 10 * 8  # every cell of the 256-wide, 320-high input, once
 
 
 def test_fuse_keeps_outputs():

@@ -13,8 +13,12 @@ from zoo_testing import one_torch_thread  # noqa: F401
 # Public definitions (thop, 640, eval mode, unfused): params at nc=80 and nc=2, GFLOPs at nc=80.
 YOLOV10 = {"yolov10n": (2_775_520, 2_707_820, 8.740), "yolov10s": (8_128_272, 8_067_900, 25.110)}
 
-# GNV2 paper: (Δparams %, ΔGFLOPs %, Δsize %) against YOLOv8s.
+# GNV2 paper: (Δparams %, ΔGFLOPs %, Δsize %) against YOLOv8s. The same layers give the same parameter
+# count, so params hold to 0.05 points (the paper's rounding); the paper's FLOP counter and file format are
+# not ours, so GFLOPs and size hold to 1.5 and 0.5 points (measured gaps: 0.73 / 1.24 and 0.31 / 0.48).
 PAPER_DELTAS = {"yolov8s-ghostnetv2": (-37.3, -35.3, -36.0), "gnv2": (-41.95, -36.71, -40.44)}
+TOLERANCE = {"params": 0.05, "gflops": 1.5, "size_mb": 0.5}
+GNV2_STAR_TAPS = (40, 112, 160)  # GhostNetV2's P3 / P4 / P5 widths, where the attention rows sit
 
 
 @pytest.fixture(scope="module")
@@ -46,15 +50,32 @@ def test_yolov10_matches_public_params_and_gflops(profile, name):
 
 @pytest.mark.parametrize("name", sorted(PAPER_DELTAS))
 def test_ghostnetv2_and_gnv2_deltas_match_the_paper(profile, name):
-    measured = [delta(profile, name, k) for k in ("params", "gflops", "size_mb")]
-    for got, want, what in zip(measured, PAPER_DELTAS[name], ("params", "GFLOPs", "size")):
-        assert abs(got - want) <= 2.0, f"{name} Δ{what} {got:+.2f}% vs paper {want:+.2f}%"
+    for key, want in zip(("params", "gflops", "size_mb"), PAPER_DELTAS[name]):
+        got = delta(profile, name, key)
+        assert abs(got - want) <= TOLERANCE[key], f"{name} Δ{key} {got:+.2f}% vs paper {want:+.2f}%"
 
 
 def test_table3_other_backbones(profile):
-    assert abs(delta(profile, "yolov8s-efficientnet", "gflops") - (-39.5)) <= 3.0
+    assert abs(delta(profile, "yolov8s-efficientnet", "gflops") - (-39.5)) <= 0.5
     vanilla, base = profile("yolov8s-vanillanet"), profile("yolov8s")
     assert vanilla["params"] < base["params"] and vanilla["gflops"] < base["gflops"]
+
+
+def test_table4_each_attention_variant_adds_exactly_its_modules_parameters(profile):
+    """The attention variants differ from GNV2* by a few thousand parameters (0.03-0.7 points): each must add
+    exactly what its paper's module holds at the widths it sits on."""
+    from gnv2.models.attention import eca_kernel_size
+
+    p3, p4, p5 = GNV2_STAR_TAPS
+    heads, max_dist = 4, 16
+    own = {
+        "eca": sum(eca_kernel_size(c) for c in (p3, p4, p5)),  # one bias-free 1-D conv per level
+        "ese": sum(c * c + c for c in (p3, p4, p5)),  # one full-width 1x1 conv with bias per level
+        "cbam": 2 * p5 * (p5 // 16) + 2 * 7 * 7,  # on P5: channel MLP (reduction 16, no bias) + 7x7 spatial conv
+        "mhsa": p5 * 3 * p5 + 3 * p5 + 2 * (2 * max_dist + 1) * (p5 // heads),  # qkv 1x1 + rel. positions h, w
+    }
+    base = profile("yolov8s-ghostnetv2")["params"]
+    assert {k: profile(f"yolov8s-ghostnetv2-{k}")["params"] - base for k in own} == own
 
 
 def test_table4_attention_order(profile):
@@ -63,7 +84,7 @@ def test_table4_attention_order(profile):
     others = [k for k in rows if k != "cbam"]
     assert all(rows["cbam"]["gflops"] < rows[k]["gflops"] for k in others), {k: r["gflops"] for k, r in rows.items()}
     assert all(rows["eca"]["size_mb"] < rows[k]["size_mb"] for k in rows if k != "eca")
-    assert rows["mhsa"]["params"] > profile("yolov8s-ghostnetv2")["params"]
+    assert sorted(rows, key=lambda k: rows[k]["params"]) == ["eca", "cbam", "ese", "mhsa"]
 
 
 def test_table5_downsampling_order(profile):
