@@ -1,4 +1,5 @@
-"""A training process killed with SIGKILL mid-epoch resumes with --resume and ends at the requested epoch."""
+"""A training process killed with SIGKILL mid-epoch resumes with --resume and ends where an uninterrupted run
+of the same command ends: the same per-epoch losses and metrics, the same weights, to the bit."""
 
 import csv
 import os
@@ -9,6 +10,7 @@ import time
 from pathlib import Path
 
 import pytest
+import torch
 
 from gnv2.models.io import read_checkpoint
 from gnv2.utils.errors import CheckpointError
@@ -16,10 +18,10 @@ from gnv2.utils.errors import CheckpointError
 EPOCHS = 3
 
 
-def gnv2_train(*args):
+def gnv2_train(*args, log=subprocess.PIPE):
     cmd = [sys.executable, "-m", "gnv2", "train", *args]
     env = dict(os.environ, OMP_NUM_THREADS="1", PYTHONUNBUFFERED="1")
-    return subprocess.Popen(cmd, stdout=subprocess.PIPE, stderr=subprocess.STDOUT, env=env, text=True)
+    return subprocess.Popen(cmd, stdout=log, stderr=subprocess.STDOUT, env=env, text=True)
 
 
 def wait_for_mid_epoch_checkpoint(proc, last, timeout=240):
@@ -44,14 +46,22 @@ def every_checkpoint_loads(weights: Path):
     return files
 
 
-def test_sigkill_mid_epoch_then_resume(tiny_data, tmp_path):
+def results(run):
+    """results.csv rows without the one column that may differ between two runs (wall time)."""
+    with open(run / "results.csv") as f:
+        return [{k: v for k, v in r.items() if k != "epoch_time_s"} for r in csv.DictReader(f)]
+
+
+def test_sigkill_mid_epoch_then_resume_ends_like_an_uninterrupted_run(tiny_data, tmp_path):
     args = ["--data", str(tiny_data), "--model", "yolov8n", "--epochs", str(EPOCHS), "--imgsz", "64",
             "--batch", "4", "--workers", "0", "--warmup-epochs", "0", "--close-mosaic", "1", "--no-plots",
-            "--save-period-iters", "1", "--out", str(tmp_path), "--name", "run"]
-    proc = gnv2_train(*args)
+            "--save-period-iters", "1", "--out", str(tmp_path)]
+    straight_log = open(tmp_path / "straight.log", "w")
+    straight = gnv2_train(*args, "--name", "straight", log=straight_log)  # the same command, never interrupted
+    proc = gnv2_train(*args, "--name", "run")
     run = tmp_path / "run"
     try:
-        ck = wait_for_mid_epoch_checkpoint(proc, run / "weights" / "last.pt")
+        wait_for_mid_epoch_checkpoint(proc, run / "weights" / "last.pt")
     finally:
         proc.send_signal(signal.SIGKILL)
         proc.wait()
@@ -72,10 +82,16 @@ def test_sigkill_mid_epoch_then_resume(tiny_data, tmp_path):
     assert [f.name for f in files] == ["best.pt", "last.pt"]  # no temp files left behind
     final = read_checkpoint(run / "weights" / "last.pt")
     assert final["epoch"] == EPOCHS and final["finished"]
-    with open(run / "results.csv") as f:
-        rows = list(csv.DictReader(f))
+    rows = results(run)
     assert [int(r["epoch"]) for r in rows] == list(range(1, EPOCHS + 1))
-    assert ck["iteration"] >= 2  # it really was killed inside epoch 2
+    straight.wait(timeout=300)
+    straight_log.close()
+    assert straight.returncode == 0, (tmp_path / "straight.log").read_text()[-3000:]
+    assert rows == results(tmp_path / "straight")  # losses, learning rates, P, R, mAP of every epoch
+    for name in ("last.pt", "best.pt"):
+        a, b = (read_checkpoint(d / "weights" / name) for d in (run, tmp_path / "straight"))
+        assert a["epoch"] == b["epoch"] == EPOCHS and a["model"].keys() == b["model"].keys()
+        assert all(torch.equal(a["model"][k], b["model"][k]) for k in a["model"])
     with pytest.raises(CheckpointError, match="already finished"):
         from gnv2.train import train
 
