@@ -14,8 +14,8 @@ _LAZY = {
     "train": ("gnv2.train", "train"),
     "Detector": ("gnv2.runtime.detector", "Detector"),
     "Detections": ("gnv2.runtime.detector", "Detections"),
-    "dynamic_mask": ("gnv2.runtime.slam", "dynamic_mask"),
-    "filter_keypoints": ("gnv2.runtime.slam", "filter_keypoints"),
+    "dynamic_mask": ("gnv2.runtime.detector", "dynamic_mask"),
+    "filter_keypoints": ("gnv2.runtime.detector", "filter_keypoints"),
 }
 
 __getattr__ = lazy_getattr(__name__, _LAZY)

@@ -1,9 +1,10 @@
-"""The deploy runtime a SLAM front end calls: BGR frames in, boxes in each frame's own pixels out.
+"""The deploy runtime a SLAM front end calls: frames in, people/cow boxes and a reject mask out.
 
-``Detector(path)`` loads a model file once (ONNX, TensorRT engine, or a gnv2 ``.pt``) and maps each
-BGR frame of any size to ``Detections``: letterbox, run, NMS (unless the graph ends in it), and the
-boxes mapped back through the letterbox. ``preprocess`` is that letterbox, shared with the exporters'
-parity checks and INT8 calibration so every runner sees the same input.
+``Detector(path)`` loads a model file once (ONNX, TensorRT engine, or a gnv2 ``.pt``) and maps each BGR
+frame of any size to ``Detections`` in that frame's pixels (``preprocess``, the letterbox every runner and
+parity check shares, then NMS unless the graph ends in it). ``dynamic_mask`` and ``filter_keypoints`` turn
+detections into what a tracker needs, regions whose features belong to moving animals and people; both
+use the same integer rectangles, so a keypoint is dropped exactly when its pixel is set in the mask.
 """
 
 from dataclasses import dataclass, field
@@ -15,9 +16,10 @@ import torch
 from gnv2.augment.geometry import letterbox
 from gnv2.runtime.loader import open_backend
 from gnv2.runtime.nms import postprocess, split_by_image
-from gnv2.runtime.slam import class_filter
 from gnv2.utils.boxes import scale_boxes
 from gnv2.utils.errors import UserError
+
+DYNAMIC_CLASSES = ("person", "cow")
 
 
 @dataclass
@@ -114,3 +116,65 @@ def preprocess(frames, imgsz):
         ratio_pads.append(((r, r), pad))
     x = torch.from_numpy(np.stack(batch)).float().div_(255.0)
     return x, ratio_pads
+
+
+def class_filter(detections, classes):
+    """Boolean (N,) mask of detections whose class is in ``classes`` (names or indices; None = all).
+
+    Names the model does not know are skipped (the default ("person", "cow") must work for any model),
+    but asking only for unknown names is a mistake worth an error, not an always-empty mask.
+    """
+    if classes is None:
+        return np.ones(len(detections), bool)
+    wanted, unknown = set(), []
+    for c in ([classes] if isinstance(classes, (str, int)) else classes):
+        if isinstance(c, str):
+            if c in detections.names:
+                wanted.add(detections.names.index(c))
+            else:
+                unknown.append(c)
+        else:
+            wanted.add(int(c))
+    if not wanted and unknown:
+        raise UserError(f"classes {unknown} are not among the model's classes {detections.names}")
+    return np.isin(detections.classes, sorted(wanted))
+
+
+def reject_rects(detections, classes=DYNAMIC_CLASSES, dilate=8):
+    """(K, 4) int half-open pixel rectangles [x1, y1, x2, y2) of the chosen boxes grown by ``dilate`` px.
+
+    Pixel (i, j) covers [i, i+1) x [j, j+1), the convention of xyxy boxes, so the rectangle is the set
+    of pixels the grown box touches.
+    """
+    boxes = detections.boxes[class_filter(detections, classes)].astype(np.float64).reshape(-1, 4)
+    d = float(dilate)
+    lo = np.floor(boxes[:, :2] - d)
+    hi = np.ceil(boxes[:, 2:] + d)
+    return np.concatenate([lo, hi], 1).astype(np.int64)
+
+
+def dynamic_mask(detections, frame_shape, classes=DYNAMIC_CLASSES, dilate=8):
+    """uint8 (H, W) mask, 255 where features must be rejected (people, cows), 0 elsewhere.
+
+    OpenCV detectors take the opposite convention (non-zero = search here): pass ``255 - mask``.
+    """
+    h, w = frame_shape[:2]
+    mask = np.zeros((h, w), np.uint8)
+    for x1, y1, x2, y2 in reject_rects(detections, classes, dilate):
+        mask[max(y1, 0):max(min(y2, h), 0), max(x1, 0):max(min(x2, w), 0)] = 255
+    return mask
+
+
+def filter_keypoints(points, detections, classes=DYNAMIC_CLASSES, dilate=8):
+    """Boolean keep-array for (N, 2) keypoints (x, y): False inside the same rectangles ``dynamic_mask`` sets.
+
+    A keypoint at (x, y) lies in pixel (floor x, floor y); it is kept iff that pixel is 0 in the mask
+    (for points inside the frame; points outside it are judged against the unclipped rectangles).
+    """
+    pts = np.asarray(points, np.float64).reshape(-1, 2)
+    rects = reject_rects(detections, classes, dilate)
+    if len(pts) == 0 or len(rects) == 0:
+        return np.ones(len(pts), bool)
+    px, py = np.floor(pts[:, :1]), np.floor(pts[:, 1:])
+    inside = (px >= rects[:, 0]) & (px < rects[:, 2]) & (py >= rects[:, 1]) & (py < rects[:, 3])  # (N, K)
+    return ~inside.any(1)

@@ -11,11 +11,8 @@ __all__ = ["train", "find_resume_checkpoint", "shorten_openmp_spin"]
 
 
 def shorten_openmp_spin():
-    """Before torch loads, tell OpenMP to stop spinning early (a value the user set wins).
-
-    OpenMP reads this once, when torch loads, and the Winograd kernels pay off only with it (see
-    ``gnv2.train.train_kernels``); it is why training commands call this before anything imports torch.
-    """
+    """Before torch loads (OpenMP reads it then), tell OpenMP to stop spinning early, for the Winograd
+    kernels (``gnv2.train.train_kernels``); a value the user set wins."""
     if "torch" not in sys.modules:
         os.environ.setdefault("GOMP_SPINCOUNT", "10000")
 

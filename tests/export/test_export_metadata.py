@@ -9,7 +9,8 @@ import torch
 from export_helpers import one_torch_thread_per_module, run_cli  # noqa: F401 (autouse fixture)
 from gnv2 import __version__
 from gnv2.runtime.metadata import build_metadata, read_metadata, read_sidecar, write_sidecar
-from gnv2.runtime import Detector, OnnxPredictor
+from gnv2.runtime.backends import OnnxPredictor
+from gnv2.runtime.detector import Detector
 from gnv2.models import build_model
 from gnv2.models.io import save_weights
 

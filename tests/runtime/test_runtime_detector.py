@@ -4,8 +4,7 @@ import numpy as np
 import pytest
 
 from export_helpers import colour_finder_onnx, frame_with_objects
-from gnv2.runtime.detector import Detections, Detector
-from gnv2.runtime.slam import dynamic_mask, filter_keypoints
+from gnv2.runtime.detector import Detections, Detector, dynamic_mask, filter_keypoints
 
 
 @pytest.fixture(scope="module")

@@ -5,7 +5,8 @@ import pytest
 from onnx import TensorProto, helper
 
 from export_helpers import colour_finder_onnx, run_cli
-from gnv2.runtime import Detector, OnnxPredictor
+from gnv2.runtime.backends import OnnxPredictor
+from gnv2.runtime.detector import Detector
 from gnv2.utils.errors import CheckpointError
 
 
