@@ -1,6 +1,7 @@
 """The loop's mechanics on tiny data: same seed -> same losses, the run folder, clear stop on NaN."""
 
 import csv
+import json
 
 import pytest
 import yaml
@@ -35,7 +36,11 @@ def test_same_seed_same_first_epoch_losses_and_run_folder(tiny_data, tmp_path):
         assert ck["finished"] and ck["epoch"] == 1 and "optimizer" not in ck
         model, _ = load_weights(a / "weights" / name)
         assert model.names == ["person", "cow"]
-    assert (a / "metrics.json").is_file()
+    summary = json.loads((a / "metrics.json").read_text())  # what the grid reads: best, final, curve
+    with open(a / "results.csv") as f:
+        (row,) = list(csv.DictReader(f))
+    assert summary["best_epoch"] == summary["epochs_done"] == summary["final"]["epoch"] == 1
+    assert summary["curve"] == [float(row["mAP50"])] and summary["final"]["fitness"] == float(row["fitness"])
 
 
 def test_run_folders_increment(tmp_path):
