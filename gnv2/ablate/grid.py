@@ -104,7 +104,7 @@ def check_settings(settings, where: str) -> dict:
     return {str(k).replace("-", "_"): v for k, v in settings.items()}
 
 
-def _resolve_model(model, base_dir: Path) -> str:
+def _grid_relative_yaml(model, base_dir: Path) -> str:
     """A YAML path is made absolute (relative to the grid file first, then the working folder)."""
     if model.endswith((".yaml", ".yml")):
         for candidate in (base_dir / model, Path(model)):
@@ -129,7 +129,7 @@ def _parse_row(raw, index, path, table):
     if not isinstance(label, str) or not label.strip():
         raise ConfigError(f"{where}: 'label' must be a non-empty string")
     overrides = check_settings(raw.get("overrides"), f"{where}: overrides")
-    return GridRow(model=_resolve_model(model.strip(), Path(path).parent), label=label.strip(),
+    return GridRow(model=_grid_relative_yaml(model.strip(), Path(path).parent), label=label.strip(),
                    overrides=overrides, line=getattr(raw, "line", None))
 
 
