@@ -1,4 +1,4 @@
-"""`gnv2 export --weights W --format onnx|onnx-fp16|onnx-int8|engine`: write a deployable file, check parity."""
+"""`gnv2 export --weights W --format onnx|onnx-opencv|onnx-fp16|onnx-int8|engine`: write a file, check parity."""
 
 
 def add_arguments(p):

@@ -9,13 +9,16 @@ import tempfile
 from pathlib import Path
 
 from gnv2.export.onnx import export_onnx
+from gnv2.export.opencv import opencv_model, write_opencv_sidecar
 from gnv2.export.parity import FP32_TOL, ParityError, check_parity
 from gnv2.runtime.loader import load_model
 from gnv2.runtime.metadata import sidecar_path
 from gnv2.utils.errors import UserError
 
-FORMATS = ("onnx", "onnx-fp16", "onnx-int8", "engine")
-SUFFIX = {"onnx": ".onnx", "onnx-fp16": "-fp16.onnx", "onnx-int8": "-int8.onnx", "engine": ".engine"}
+FORMATS = ("onnx", "onnx-opencv", "onnx-fp16", "onnx-int8", "engine")
+FP32_FORMATS = ("onnx", "onnx-opencv")  # traced straight to the output file
+SUFFIX = {"onnx": ".onnx", "onnx-opencv": "-opencv.onnx", "onnx-fp16": "-fp16.onnx", "onnx-int8": "-int8.onnx",
+          "engine": ".engine"}
 NMS_PARITY_PX = 0.5  # in-graph NMS must reproduce torch postprocess boxes within half a pixel
 
 
@@ -44,8 +47,10 @@ def export(model, format="onnx", imgsz=None, batch=1, dynamic=False, opset=17, n
     loaded = load_model(model)  # a zoo name or YAML: random weights (benchmarks, smoke tests)
     model, imgsz = loaded.model, int(imgsz or loaded.imgsz or 640)
     out = Path(out) if out else default_out(model, loaded.path, format)
+    if format == "onnx-opencv":  # the graph OpenCV 4.5+ DNN imports (gnv2/export/opencv.py)
+        model = opencv_model(model, nms=nms, dynamic=dynamic, batch=batch)
     with tempfile.TemporaryDirectory(prefix="gnv2_export_") as tmp:
-        fp32 = out if format == "onnx" else Path(tmp) / "fp32.onnx"
+        fp32 = out if format in FP32_FORMATS else Path(tmp) / "fp32.onnx"
         fp32, deploy, meta = export_onnx(model, fp32, imgsz=imgsz, batch=batch, dynamic=dynamic, opset=opset,
                                          nms=nms, conf=conf, iou=iou, max_det=max_det, fmt=format)
         if format != "onnx":
@@ -63,7 +68,9 @@ def export(model, format="onnx", imgsz=None, batch=1, dynamic=False, opset=17, n
 
 
 def write_derived(fmt, fp32, out, deploy, meta, imgsz, batch, dynamic, data, calib, keep_head, progress):
-    """onnx-fp16 / onnx-int8 / engine from the FP32 ONNX at ``fp32``."""
+    """onnx-fp16 / onnx-int8 / engine from the FP32 ONNX at ``fp32`` (onnx-opencv: its C++ sidecar)."""
+    if fmt == "onnx-opencv":
+        return write_opencv_sidecar(out, meta)
     from gnv2.export.int8 import DEFAULT_CALIB, calibration_frames
 
     if fmt == "onnx-fp16":
@@ -84,5 +91,5 @@ def write_derived(fmt, fp32, out, deploy, meta, imgsz, batch, dynamic, data, cal
 
 def run_parity(deploy, path, fmt, imgsz, nms, data, n):
     """The format's parity check: FP32 ONNX to FP32_TOL, in-graph NMS to half a pixel, others reported."""
-    tolerance = NMS_PARITY_PX if nms else (FP32_TOL if fmt == "onnx" else None)
+    tolerance = NMS_PARITY_PX if nms else (FP32_TOL if fmt in FP32_FORMATS else None)
     return check_parity(deploy, path, imgsz, data=data, n=n, tolerance=tolerance)
