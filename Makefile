@@ -3,8 +3,9 @@ PYTHON ?= python3
 VENV   := .venv
 BIN    := $(VENV)/bin
 STAMP  := $(VENV)/.installed
+comma  := ,
 
-.PHONY: demo test venv clean
+.PHONY: demo test venv clean slam-example
 
 $(STAMP): pyproject.toml
 	$(PYTHON) -m venv $(VENV)
@@ -26,6 +27,27 @@ demo: $(STAMP)
 
 test: $(STAMP)
 	$(BIN)/python -m pytest -q -p no:cacheprovider
+
+# The C++ SLAM front end (examples/slam_frontend) on one frame: export for OpenCV's DNN, build, run, print JSON.
+# Weights: SLAM_WEIGHTS=path/best.pt, else the GNV2 that `make demo` trained, else the zoo GNV2 with random
+# weights (then expect no detections: the run shows the pipeline, not a detector).
+SLAM_BUILD   := build/slam_frontend
+SLAM_WEIGHTS ?= $(firstword $(wildcard demo/table6/table6-gnv2-s0/train/weights/best.pt) gnv2)
+SLAM_ZOO     := $(if $(filter %.pt,$(SLAM_WEIGHTS)),,yes)
+
+slam-example: $(STAMP)
+	@command -v cmake >/dev/null && command -v c++ >/dev/null || { echo "slam-example: needs cmake, a C++17 \
+	  compiler and OpenCV's dev files (apt-get install cmake g++ libopencv-dev)"; exit 1; }
+	$(BIN)/gnv2 data synth --out $(SLAM_BUILD)/frames --n 2 --imgsz 640 --seed 0
+	$(BIN)/gnv2 export --weights $(SLAM_WEIGHTS) --format onnx-opencv $(if $(SLAM_ZOO),--imgsz 320) \
+	  --out $(SLAM_BUILD)/gnv2-opencv.onnx
+	cmake -S examples/slam_frontend -B $(SLAM_BUILD) -DCMAKE_BUILD_TYPE=Release
+	cmake --build $(SLAM_BUILD) -j 2
+	@frame=$$(ls $(SLAM_BUILD)/frames/images/*/*.jpg | head -n 1); set -x; \
+	$(SLAM_BUILD)/slam_frontend $(SLAM_BUILD)/gnv2-opencv.onnx $$frame $(if $(SLAM_ZOO),--classes class0$(comma)class19) \
+	  --mask $(SLAM_BUILD)/mask.png --draw $(SLAM_BUILD)/drawn.jpg
+	@echo "slam-example: boxes and kept/dropped keypoints above; $(SLAM_BUILD)/drawn.jpg shows them, $(SLAM_BUILD)/mask.png is the mask"
+	@$(if $(SLAM_ZOO),echo "slam-example: random-weight zoo GNV2 (its classes are named class0..79; COCO's person and cow are 0 and 19); run make demo first or pass SLAM_WEIGHTS=best.pt for real detections")
 
 clean:
 	rm -rf $(VENV) build *.egg-info

@@ -1,0 +1,37 @@
+// The paper's dynamic-feature filter: keypoints on people and cows belong to things that move, so a SLAM
+// tracker must not use them. Same rules as gnv2.runtime.slam (reject_rects, dynamic_mask, filter_keypoints):
+// each chosen box grown by `dilate` px becomes the half-open pixel rectangle [floor(x1 - d), ceil(x2 + d)) x
+// [floor(y1 - d), ceil(y2 + d)); a keypoint at (x, y) is dropped iff pixel (floor x, floor y) is in one.
+#pragma once
+
+#include <string>
+#include <vector>
+
+#include <opencv2/core.hpp>
+#include <opencv2/features2d.hpp>
+
+#include "detector.hpp"
+
+namespace gnv2 {
+
+struct PixelRect {
+    long long x1, y1, x2, y2;  // half-open, may reach outside the frame
+};
+
+// Class indices of `wanted` names in `names`; throws std::runtime_error when none is known (as gnv2 does).
+std::vector<int> class_indices(const std::vector<std::string>& names, const std::vector<std::string>& wanted);
+
+std::vector<PixelRect> reject_rects(const std::vector<Detection>& dets, const std::vector<int>& classes, int dilate);
+
+// uint8 mask, 255 where features are rejected (pass 255 - mask to an OpenCV detector to search elsewhere).
+cv::Mat dynamic_mask(const std::vector<PixelRect>& rects, cv::Size frame);
+
+bool is_dropped(const cv::Point2f& pt, const std::vector<PixelRect>& rects);
+
+struct KeypointSplit {
+    std::vector<cv::KeyPoint> kept, dropped;
+};
+
+KeypointSplit split_keypoints(const std::vector<cv::KeyPoint>& keypoints, const std::vector<PixelRect>& rects);
+
+}  // namespace gnv2
