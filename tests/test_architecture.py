@@ -22,7 +22,7 @@ ALLOWED = {
     "eval": {"runtime", "models", "datasets", "augment"},
     "train": {"eval", "runtime", "models", "datasets", "augment"},
     "export": {"eval", "runtime", "models", "datasets", "augment"},
-    "ablate": {"train", "eval", "runtime", "models", "datasets", "augment"},
+    "ablate": {"train", "export", "eval", "runtime", "models", "datasets", "augment"},  # export: latency columns
     "cli": {"ablate", "train", "export", "eval", "runtime", "models", "datasets", "augment"},
     "gnv2": set(),  # the package __init__: lazy names only
 }

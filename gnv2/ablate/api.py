@@ -32,13 +32,16 @@ def parse_sets(pairs) -> dict:
 
 def ablate(grid, data=None, out=None, epochs=None, imgsz=None, device=None, batch=None, workers=None,
            shard=None, seeds=1, profile_only=False, settings=None, train_fn=None, profiles=None, env=None,
-           list_only=False, log=print) -> dict:
+           list_only=False, latency=False, int8=False, latency_rounds=20, log=print) -> dict:
     """Run this process's share of ``grid`` into ``out`` and rewrite the report from every row there.
 
     ``settings`` are train settings applied to every row on top of the grid (like the named ones);
     ``shard`` is 'i/N' (1-based); without it a Slurm job array's task picks the share (``env``
     defaults to os.environ). Returns {out, report, shard, outcomes, records}; with ``list_only`` nothing
     runs and it returns {out, shard, runs (this shard's RunSpecs), status (of every run)}.
+    ``latency`` (the CLI's default; off here, where trainers and profilers are stand-ins) times every
+    done or profiled row of ``out`` on the CPU before the report (``gnv2.ablate.latency``), ``int8`` adds
+    the onnx-int8 export, ``latency_rounds`` interleaved rounds each.
     """
     parsed = load_grid(grid)
     overrides = dict(check_settings(settings, "settings"))
@@ -64,6 +67,10 @@ def ablate(grid, data=None, out=None, epochs=None, imgsz=None, device=None, batc
         log(f"shard {which[0]}/{which[1]}: {len(mine)} of {len(runs)} runs")
     runner = GridRunner(out, data=data, nc=nc, train_fn=train_fn, profiles=profiles, log=log)
     outcomes = runner.run(mine, profile_only=profile_only)
+    if latency:
+        from gnv2.ablate.latency import measure_latency
+
+        measure_latency([out], out, int8=int8, rounds=latency_rounds, log=log)
     written = write_report([out], out)
     return {"out": out, "report": written["report"], "shard": which, "outcomes": outcomes,
             "records": written["records"], "drawn": written["drawn"]}

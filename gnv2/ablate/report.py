@@ -1,10 +1,12 @@
 """The grid's report, rebuilt from row folders alone: report.md (the paper's table layout), results.csv,
-results.json, curves_<table>.png and complexity.png.
+results.json, curves_<table>.png, complexity.png and tradeoff.png.
 
 Several folders (the shards of one grid, or grids run apart) merge into one report: tables are joined
 by name, rows by label, and for a row found in several folders the most finished state wins (done >
 failed > running > interrupted > profiled). Nothing that depends on where or when it ran goes into
-report.md, so a merged report equals the unsharded one.
+report.md, so a merged report equals the unsharded one, except the latency columns: those are read
+from the report folder's own latency.json (``gnv2.ablate.latency``), timed on one machine, which the
+note under each table names.
 """
 
 import csv
@@ -15,9 +17,9 @@ import statistics
 from pathlib import Path
 
 from gnv2.ablate.lock import RowLock, read_holder
-from gnv2.ablate.plots import plot_complexity, plot_curves
-from gnv2.ablate.state import GRID_FILE, read_row
-from gnv2.ablate.tables import COLUMNS, METRIC_KEYS, delta_table
+from gnv2.ablate.plots import plot_complexity, plot_curves, plot_tradeoff
+from gnv2.ablate.state import GRID_FILE, read_latency, read_row
+from gnv2.ablate.tables import COLUMNS, LATENCY_KEYS, METRIC_KEYS, delta_table, latency_note, latency_values
 from gnv2.train.config import resolve_config
 from gnv2.utils.errors import ConfigError, UserError
 from gnv2.utils.fileio import atomic_write_text
@@ -25,7 +27,7 @@ from gnv2.utils.fileio import atomic_write_text
 STATUS_RANK = {"done": 5, "failed": 4, "running": 3, "interrupted": 2, "profiled": 1}
 CSV_FIELDS = ["table", "label", "model", "seed", "run_id", "status", "baseline", "params", "gflops", "size_mb",
               "mAP50", "mAP50-95", "precision", "recall", "best_epoch", "epochs_done", "epochs", "imgsz", "nc",
-              "train_seconds", "error"]
+              "train_seconds", *LATENCY_KEYS, "error"]
 
 
 # ------------------------------------------------------------------------------------------ collect
@@ -94,8 +96,13 @@ def _seed_of(run_id: str):
     return int(m.group(1)) if m else None
 
 
-def records(layout, states) -> list:
-    """One flat record per (table, row, seed): what results.csv / results.json hold."""
+def records(layout, states, latency=None) -> list:
+    """One flat record per (table, row, seed): what results.csv / results.json hold.
+
+    ``latency`` is the report folder's latency.json; a row takes its numbers only while its status is
+    the one they were timed in (done or profiled).
+    """
+    timed = (latency or {}).get("rows") or {}
     out = []
     for table in layout["tables"]:
         for row in table["rows"]:
@@ -114,6 +121,7 @@ def records(layout, states) -> list:
                     "epochs": settings.get("epochs"), "imgsz": prof.get("imgsz", settings.get("imgsz")),
                     "nc": prof.get("nc", st.get("nc")), "train_seconds": st.get("train_seconds"),
                     "error": st.get("error"), "curve": met.get("curve") or [],
+                    **latency_values(timed.get(run_id) if st.get("status") in ("done", "profiled") else None),
                 })
     return out
 
@@ -158,11 +166,13 @@ def _unique(values) -> str:
     return "/".join(str(v) for v in vals) if vals else "—"
 
 
-def format_table(table, recs, seeds) -> str:
+def format_table(table, recs, seeds, latency=None) -> str:
     entries = table_entries(table, recs)
     mine = [r for r in recs if r["table"] == table["name"]]
     trained = any(e["values"][k] is not None for e in entries for k in METRIC_KEYS)
-    cols = [c for c in COLUMNS if trained or c[0] not in METRIC_KEYS]
+    measured = lambda key: any(e["values"][key] is not None for e in entries)  # noqa: E731
+    cols = [c for c in COLUMNS if (trained if c[0] in METRIC_KEYS else measured(c[0]) if c[0] in LATENCY_KEYS
+                                   else True)]
     base = next(e for e in entries if e["baseline"])
     title = table["name"] if table["title"] == table["name"] else f"{table['name']}: {table['title']}"
     facts = [f"baseline {_display_model(base['model'])}", f"nc {_unique(r['nc'] for r in mine)}",
@@ -176,21 +186,24 @@ def format_table(table, recs, seeds) -> str:
              + (" *(baseline)*" if e["baseline"] else ""), e["values"], e["baseline"]) for e in entries]
     lines = [f"## {title}", "", " · ".join(facts), ""]
     lines += delta_table(rows, cols, base["values"], status=[e["status"] for e in entries])
+    if latency and any(c[0] in LATENCY_KEYS for c in cols):
+        lines += ["", latency_note(latency["setup"], latency["formats"], _unique(r["imgsz"] for r in mine))]
     return "\n".join(lines)
 
 
-def format_report(layout, recs) -> str:
+def format_report(layout, recs, latency=None) -> str:
     counts = {}
     for r in recs:
         counts[r["status"]] = counts.get(r["status"], 0) + 1
     summary = ", ".join(f"{n} {s}" for s, n in sorted(counts.items()))
     parts = ["# Ablation report", "", f"{len(recs)} runs: {summary}.", ""]
     for table in layout["tables"]:
-        parts += [format_table(table, recs, layout["seeds"]), ""]
+        parts += [format_table(table, recs, layout["seeds"], latency), ""]
     parts += ["Δ% is the relative change against the table's baseline. Bold: the best value of a column "
-              "(highest mAP, lowest params / GFLOPs / size). mAP is that of each run's best epoch on the val "
-              "split (the epoch best.pt keeps), read from the run's own metrics.json; GFLOPs are at the "
-              "table's imgsz; size is the FP16 weights file.", ""]
+              "(highest mAP, lowest params / GFLOPs / size / latency). mAP is that of each run's best epoch on "
+              "the val split (the epoch best.pt keeps), read from the run's own metrics.json; GFLOPs are at the "
+              "table's imgsz; size is the FP16 weights file; latency is the model call of the ONNX export "
+              "(a trained row's best.pt, a profile-only row's zoo model) without pre- and post-processing.", ""]
     return "\n".join(parts)
 
 
@@ -229,8 +242,26 @@ def complexity_models(recs) -> list:
     return list(seen.values())
 
 
+def tradeoff_points(layout, recs) -> list:
+    """One point per distinct run group (a row's seeds averaged; a run shared by tables counted once):
+    {label, mAP50-95, latency_ms, gflops}, from done rows, or from profiled rows when none is done."""
+    points, seen = {"done": [], "profiled": []}, set()
+    for table in layout["tables"]:
+        for row in table["rows"]:
+            if tuple(row["runs"]) in seen:
+                continue
+            seen.add(tuple(row["runs"]))
+            mine = [r for r in recs if r["table"] == table["name"] and r["label"] == row["label"]]
+            for status in points:
+                picked = [r for r in mine if r["status"] == status]
+                if picked:
+                    mean = {k: _aggregate([r[k] for r in picked]) for k in ("mAP50-95", "latency_ms", "gflops")}
+                    points[status].append({"label": row["label"], **{k: v[0] if v else None for k, v in mean.items()}})
+    return points["done"] or [p for p in points["profiled"] if p["latency_ms"] is not None]
+
+
 def write_report(folders, out) -> dict:
-    """Write the five report files into ``out`` from ``folders``; returns paths and what was drawn."""
+    """Write the six report files into ``out`` from ``folders``; returns paths and what was drawn."""
     out = Path(out)
     out.mkdir(parents=True, exist_ok=True)
     lock = RowLock(out / "_report.lock", stale_after=120.0, heartbeat=0)
@@ -238,11 +269,12 @@ def write_report(folders, out) -> dict:
         raise UserError(f"{lock.path} is held by {read_holder(lock.path)}; remove it if that process is gone")
     try:
         layout, states = collect(folders)
-        recs = records(layout, states)
-        atomic_write_text(out / "report.md", format_report(layout, recs))
+        latency = read_latency(out)
+        recs = records(layout, states, latency)
+        atomic_write_text(out / "report.md", format_report(layout, recs, latency))
         atomic_write_text(out / "results.csv", _csv_text(recs))
         atomic_write_text(out / "results.json", json.dumps(recs, indent=1) + "\n")
-        drawn = {"curves": {}, "complexity": None}
+        drawn = {"curves": {}, "complexity": None, "tradeoff": None}
         for table in layout["tables"]:
             series = curve_series(table, recs)
             if series:
@@ -251,6 +283,9 @@ def write_report(folders, out) -> dict:
         models = complexity_models(recs)
         if models:
             drawn["complexity"] = plot_complexity(models, out / "complexity.png")
+        points = tradeoff_points(layout, recs)
+        if points:
+            drawn["tradeoff"] = plot_tradeoff(points, out / "tradeoff.png", cpu=(latency.get("setup") or {}).get("cpu"))
     finally:
         lock.release()
     return {"report": out / "report.md", "records": recs, "drawn": drawn}

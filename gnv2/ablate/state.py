@@ -14,6 +14,7 @@ from gnv2.utils.fileio import atomic_write_text
 
 ROW_FILE = "row.json"
 GRID_FILE = "grid.json"  # DIR/grid.json: the tables and their row ids (see plan.layout_json)
+LATENCY_FILE = "latency.json"  # DIR/latency.json: every row's CPU latency, timed in one process (latency.py)
 TRAIN_DIR = "train"
 # settings that do not change the numbers: a rerun on another device is the same experiment
 NEUTRAL_SETTINGS = ("device", "workers", "cache_dir", "plots")
@@ -44,6 +45,14 @@ def log_attempt(row_dir: Path, event: str):
     line = f"{stamp} host={HOST} pid={os.getpid()} {event}\n"
     with open(Path(row_dir) / "attempts.log", "a") as f:
         f.write(line)
+
+
+def read_latency(folder: Path) -> dict:
+    """DIR/latency.json ({} when absent or unreadable: the report then has no latency columns)."""
+    try:
+        return json.loads((Path(folder) / LATENCY_FILE).read_text())
+    except (OSError, ValueError):
+        return {}
 
 
 def read_attempts(row_dir: Path) -> list:

@@ -1,8 +1,10 @@
-"""`gnv2 profile MODEL | --all`: params, GFLOPs (thop), FP16 size, as JSON lines or the paper's tables."""
+"""`gnv2 profile MODEL | --all`: params, GFLOPs (thop), FP16 size, as JSON lines or the paper's tables;
+with --all also the CPU latency of every model, timed side by side (ONNX Runtime, batch 1, all cores)."""
 
 import json
 
-from gnv2.ablate.tables import COMPLEXITY_COLUMNS, delta_table
+from gnv2.ablate.tables import COLUMNS, COMPLEXITY_COLUMNS, LATENCY_KEYS, delta_table, latency_note, latency_values
+from gnv2.cli.ablate import add_latency_arguments, check_latency_arguments
 from gnv2.utils.errors import UserError
 
 BASELINE = "yolov8s"
@@ -14,6 +16,7 @@ def add_arguments(p):
     p.add_argument("--nc", type=int, default=None, help="number of classes (default: 80 for one model, 2 for --all)")
     p.add_argument("--imgsz", type=int, default=640, help="square input size, a multiple of 32")
     p.add_argument("--json", action="store_true", help="one JSON object per line")
+    add_latency_arguments(p)  # --all only: one model's latency is `gnv2 bench --models MODEL`
 
 
 def run(args):
@@ -27,6 +30,7 @@ def run(args):
         raise UserError(f"--nc must be >= 1, got {args.nc}")
     if bool(args.all) == bool(args.model):
         raise UserError("give one MODEL or --all")
+    check_latency_arguments(args)
     if not args.all:
         nc = 80 if args.nc is None else args.nc
         _print([profile_model(args.model, nc=nc, imgsz=args.imgsz)], args.json, tables=None)
@@ -36,11 +40,26 @@ def run(args):
     order = [r.model for t in tables for r in t.rows] + ["yolov8m"]
     known = set(list_models())
     rows = [profile_model(m, nc=nc, imgsz=args.imgsz) for m in dict.fromkeys(order) if m in known]
-    _print(rows, args.json, tables=tables)
+    note = None if args.no_latency else add_latency(rows, nc, args.imgsz, args.int8, args.latency_rounds)
+    _print(rows, args.json, tables=tables, note=note)
     return 0
 
 
-def _print(rows, as_json, tables):
+def add_latency(rows, nc, imgsz, int8, rounds):
+    """Time every row's zoo model (random weights) in one process, into the rows; the table's note line."""
+    from gnv2.export.bench import latency_setup, onnx_latency
+    from gnv2.models import build_model
+
+    formats = ["onnx"] + (["onnx-int8"] if int8 else [])
+    timed = onnx_latency({r["model"]: (build_model(r["model"], nc=nc), imgsz) for r in rows}, formats, runs=rounds)
+    for r in rows:
+        r.update(latency_values(timed[r["model"]]))
+        if "error" in timed[r["model"]]:
+            r["latency_error"] = timed[r["model"]]["error"]
+    return latency_note(latency_setup(runs=rounds), formats, imgsz)
+
+
+def _print(rows, as_json, tables, note=None):
     if as_json:
         for r in rows:
             print(json.dumps(r))
@@ -53,24 +72,30 @@ def _print(rows, as_json, tables):
     for table in tables:
         models = [r.model for r in table.rows]
         missing = [m for m in models if m not in by_name]
-        print(format_table(f"{table.name}: {table.title}", [by_name[m] for m in models if m in by_name], base))
+        print(format_table(f"{table.name}: {table.title}", [by_name[m] for m in models if m in by_name], base, note))
         if missing:
             print(f"  (not in this zoo: {', '.join(missing)})")
         print()
     listed = {r.model for t in tables for r in t.rows}
     extra = [r for r in rows if r["model"] not in listed]
     if extra:
-        print(format_table("other zoo models", extra, base))
+        print(format_table("other zoo models", extra, base, note))
+    for r in rows:
+        if r.get("latency_error"):
+            print(f"  (no latency for {r['model']}: {r['latency_error']})")
 
 
 def _values(profile):
-    return {key: (float(profile[key]), None) for key, *_ in COMPLEXITY_COLUMNS}
+    return {key: None if profile.get(key) is None else (float(profile[key]), None) for key, *_ in COLUMNS}
 
 
-def format_table(title, rows, base):
-    """Markdown: params (M), GFLOPs, size (MB), each with its Δ% against ``base`` (the ablation report's layout)."""
+def format_table(title, rows, base, note=None):
+    """Markdown: params (M), GFLOPs, size (MB) and, where timed, CPU latency, each with its Δ% against ``base``
+    (the ablation report's layout); ``note`` (how latency was timed, on which CPU) goes under it."""
     lines = ([f"### {title}" + (f" (nc={rows[0]['nc']}, imgsz={rows[0]['imgsz']}, Δ vs {BASELINE})" if rows else ""),
               ""] if title else [])
-    lines += delta_table([(r["model"], _values(r), r is base) for r in rows], COMPLEXITY_COLUMNS,
-                         _values(base) if base else None)
+    columns = COMPLEXITY_COLUMNS + [c for c in COLUMNS if c[0] in LATENCY_KEYS and any(r.get(c[0]) for r in rows)]
+    lines += delta_table([(r["model"], _values(r), r is base) for r in rows], columns, _values(base) if base else None)
+    if note and len(columns) > len(COMPLEXITY_COLUMNS):
+        lines += ["", note]
     return "\n".join(lines)

@@ -1,12 +1,14 @@
 """Latency of models x formats, measured side by side in one process.
 
 Runners are timed round-robin (one frame each, in turn, ``runs`` times) so that load drifting on a
-shared machine hits every runner alike; warm-up calls are excluded. Latency is the model call on a
-letterboxed real frame (preprocessing and NMS excluded, they are the same for every format). Achieved
-GFLOPS = the model's thop GFLOPs at that size / median seconds.
+shared machine hits every runner alike; warm-up calls are excluded. ONNX Runtime's idle threads sleep
+rather than spin (``spin=False``), else the sessions waiting for their turn slow the one running.
+Latency is the model call on a letterboxed real frame (preprocessing and NMS excluded, they are the
+same for every format). Achieved GFLOPS = the model's thop GFLOPs at that size / median seconds.
 """
 
 import json
+import platform
 import re
 import tempfile
 import time
@@ -22,6 +24,32 @@ from gnv2.runtime.loader import load_model
 from gnv2.utils.errors import UserError
 
 BENCH_FORMATS = ("torch", "onnx", "onnx-fp16", "onnx-int8")
+LATENCY_CALIB = 8  # INT8 calibration frames when only timing: the quantised graph's ops do not depend on them
+
+
+def cpu_model():
+    """The CPU's name ('model name' in /proc/cpuinfo, else platform.processor()): latency is only comparable on one."""
+    try:
+        for line in Path("/proc/cpuinfo").read_text().splitlines():
+            if line.lower().startswith("model name"):
+                return line.split(":", 1)[1].strip()
+    except OSError:
+        pass
+    return platform.processor() or platform.machine() or "unknown CPU"
+
+
+def latency_setup(threads=None, runs=20, warmup=3):
+    """How ``onnx_latency`` times, and where: what a latency table must say beside its numbers."""
+    import onnxruntime
+
+    return {"cpu": cpu_model(), "threads": int(threads or cpu_threads()), "rounds": int(runs), "warmup": int(warmup),
+            "onnxruntime": onnxruntime.__version__, "batch": 1, "spinning": False}
+
+
+def timing_input(imgsz):
+    """A letterboxed real frame (1, 3, S, S): what every timed runner is fed."""
+    frame, _ = sample_frames(1)
+    return preprocess(frame, imgsz)[0]
 
 
 class TorchRunner:
@@ -36,7 +64,7 @@ class TorchRunner:
 class OnnxRunner:
     def __init__(self, path, threads):
         self.path = path
-        self.session = make_session(path, threads=threads, providers=["CPUExecutionProvider"])
+        self.session = make_session(path, threads=threads, providers=["CPUExecutionProvider"], spin=False)
         self.name = self.session.get_inputs()[0].name
 
     def __call__(self, x):
@@ -78,8 +106,7 @@ def bench(models, imgsz=640, formats=("torch", "onnx", "onnx-int8"), threads=Non
         raise UserError(f"--formats: unknown {unknown}; choose from {', '.join(BENCH_FORMATS)}")
     threads = int(threads or cpu_threads())
     torch.set_num_threads(threads)
-    frame, _ = sample_frames(1)
-    x, _ = preprocess(frame, imgsz)
+    x = timing_input(imgsz)
     runners, inputs, info = {}, {}, {}
     with tempfile.TemporaryDirectory(prefix="gnv2_bench_") as tmp:
         stages = {}
@@ -102,6 +129,40 @@ def bench(models, imgsz=640, formats=("torch", "onnx", "onnx-int8"), threads=Non
     return rows
 
 
+def onnx_latency(models, formats=("onnx",), threads=None, runs=20, warmup=3, calib=LATENCY_CALIB, data=None):
+    """{key: {fmt: {runs, median_ms, p90_ms}} or {"error": text}} for ``models`` = {key: (model, imgsz)}.
+
+    ONNX Runtime on CPU, batch 1, ``threads`` intra-op threads (default: all cores): every model is
+    exported to every format first, then all are timed round-robin in this process, as ``bench`` does, so
+    the rows of a table share the machine's noise. A model that fails to export gets its error instead.
+    """
+    threads = int(threads or cpu_threads())
+    runners, inputs, out = {}, {}, {}
+    with tempfile.TemporaryDirectory(prefix="gnv2_latency_") as tmp:
+        for i, (key, (model, imgsz)) in enumerate(models.items()):
+            workdir = Path(tmp) / str(i)
+            workdir.mkdir()
+            try:
+                x = timing_input(imgsz).numpy()
+                mine = {(key, fmt): make_runner(model, fmt, imgsz, threads, workdir, calib, data) for fmt in formats}
+            except Exception as e:  # noqa: BLE001 - one row's failure leaves the other rows' latency
+                out[key] = {"error": " ".join(f"{type(e).__name__}: {e}".split())}
+                continue
+            runners.update(mine)
+            inputs.update({k: x for k in mine})
+        times = time_round_robin(runners, inputs, int(runs), int(warmup))
+    for (key, fmt), seconds in times.items():
+        out.setdefault(key, {})[fmt] = latency_stats(seconds)
+    return {key: out[key] for key in models}
+
+
+def latency_stats(seconds):
+    """Runs, median and p90 in ms of one runner's timed calls."""
+    ms = np.asarray(seconds) * 1e3
+    return {"runs": len(ms), "median_ms": round(float(np.median(ms)), 3),
+            "p90_ms": round(float(np.percentile(ms, 90)), 3)}
+
+
 def layer_stages(model):
     """{layer index: 'backbone' | 'neck' | 'head'} from the model's YAML sections (head = the Detect row)."""
     n_backbone, n_layers = len(model.yaml["backbone"]), len(model.layers)
@@ -109,11 +170,9 @@ def layer_stages(model):
 
 
 def summarise(key, seconds, gflops, imgsz, threads):
-    ms = np.asarray(seconds) * 1e3
-    median = float(np.median(ms))
-    return {"model": key[0], "format": key[1], "imgsz": int(imgsz), "threads": threads, "runs": len(ms),
-            "median_ms": round(median, 3), "p90_ms": round(float(np.percentile(ms, 90)), 3),
-            "gflops": round(float(gflops), 3), "achieved_gflops": round(gflops / (median / 1e3), 2)}
+    stats = latency_stats(seconds)
+    return {"model": key[0], "format": key[1], "imgsz": int(imgsz), "threads": threads, **stats,
+            "gflops": round(float(gflops), 3), "achieved_gflops": round(gflops / (stats["median_ms"] / 1e3), 2)}
 
 
 LAYER_NAME = re.compile(r"^/layers\.(\d+)/")

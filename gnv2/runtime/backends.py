@@ -17,8 +17,12 @@ from gnv2.runtime.onnxfile import check_file, first_line
 from gnv2.utils.errors import CheckpointError, UserError
 
 
-def session_options(threads=None, profile_prefix=None):
-    """Full graph optimisation, one inter-op thread (the graph is a chain), ``threads`` intra-op threads."""
+def session_options(threads=None, profile_prefix=None, spin=True):
+    """Full graph optimisation, one inter-op thread (the graph is a chain), ``threads`` intra-op threads.
+
+    ``spin=False`` makes idle intra-op threads sleep instead of spinning: sessions timed in turn (bench,
+    the grid's latency) would otherwise burn the cores the running one needs (3-6x slower on 2 cores).
+    """
     import onnxruntime as ort
 
     opts = ort.SessionOptions()
@@ -27,6 +31,8 @@ def session_options(threads=None, profile_prefix=None):
     opts.intra_op_num_threads = int(threads or 0)
     opts.inter_op_num_threads = 1
     opts.log_severity_level = 3  # errors only: ORT's warnings about unused initializers are noise here
+    if not spin:
+        opts.add_session_config_entry("session.intra_op.allow_spinning", "0")
     if profile_prefix:
         opts.enable_profiling = True
         opts.profile_file_prefix = str(profile_prefix)
@@ -40,13 +46,13 @@ def default_providers():
     return [p for p in ("CUDAExecutionProvider", "CPUExecutionProvider") if p in available]
 
 
-def make_session(path, threads=None, providers=None, profile_prefix=None):
+def make_session(path, threads=None, providers=None, profile_prefix=None, spin=True):
     """An onnxruntime session; a corrupt, truncated or non-ONNX file becomes one CheckpointError line."""
     import onnxruntime as ort
 
     path = check_file(path, "ONNX")
     try:
-        return ort.InferenceSession(str(path), sess_options=session_options(threads, profile_prefix),
+        return ort.InferenceSession(str(path), sess_options=session_options(threads, profile_prefix, spin),
                                     providers=providers or default_providers())
     except Exception as e:  # InvalidProtobuf, Fail, InvalidGraph: all mean "this file is unusable"
         raise CheckpointError(f"{path}: not a loadable ONNX model (corrupt or truncated?): {first_line(e)}") from None

@@ -91,7 +91,7 @@ def test_cli_reads_the_slurm_array(tmp_path, monkeypatch, capsys):
     monkeypatch.setenv("SLURM_ARRAY_TASK_ID", "2")
     monkeypatch.setenv("SLURM_ARRAY_TASK_COUNT", "3")
     monkeypatch.setenv("SLURM_ARRAY_TASK_MIN", "1")
-    assert main(["ablate", "--grid", str(grid), "--profile-only", "--out", str(tmp_path / "o")]) == 0
+    assert main(["ablate", "--grid", str(grid), "--profile-only", "--out", str(tmp_path / "o"), "--no-latency"]) == 0
     made = sorted(p.name for p in (tmp_path / "o").iterdir() if (p / "row.json").is_file())
     assert made == ["five-r1-s0", "five-r4-s0"]  # rows 2 and 5: every 3rd from the 2nd
     assert len(list((tmp_path / "o" / "_profiles").iterdir())) == 1

@@ -148,7 +148,8 @@ def test_two_shards_merge_into_the_unsharded_table(work, base, profiles):
         ablate(grid, data=data, out=root / f"shard{i}", shard=f"{i}/2", profiles=profiles, log=_quiet)
     assert sorted(p.name for p in (root / "shard1").glob("tiny-*")) == ["tiny-broken-s0", "tiny-v8n-s0"]
     assert sorted(p.name for p in (root / "shard2").glob("tiny-*")) == ["tiny-v5n-s0"]
-    assert main(["ablate", "report", str(root / "shard1"), str(root / "shard2"), "--out", str(root / "merged")]) == 0
+    assert main(["ablate", "report", str(root / "shard1"), str(root / "shard2"), "--out", str(root / "merged"),
+                 "--no-latency"]) == 0  # timed here, the merged report's latency could not equal the unsharded one's
     merged, unsharded = load_outputs(root / "merged"), load_outputs(base[0])
     assert merged["md"] == unsharded["md"]
     strip = lambda recs: [{k: v for k, v in r.items() if k != "train_seconds"} for r in recs]  # noqa: E731
@@ -192,7 +193,8 @@ def test_two_processes_on_one_folder_train_each_row_once(work):
     root, data, _ = work
     grid = write_grid(root / "two.yaml", TWO)
     out = root / "together"
-    cmd = [sys.executable, "-m", "gnv2", "ablate", "--grid", str(grid), "--data", str(data), "--out", str(out)]
+    cmd = [sys.executable, "-m", "gnv2", "ablate", "--grid", str(grid), "--data", str(data), "--out", str(out),
+           "--no-latency"]
     procs = [subprocess.Popen(cmd, stdout=subprocess.PIPE, stderr=subprocess.STDOUT, text=True) for _ in range(2)]
     logs = [p.communicate(timeout=600)[0] for p in procs]
     assert [p.returncode for p in procs] == [0, 0], logs
