@@ -46,7 +46,8 @@ def run(args):
     from gnv2.train import train
     from gnv2.utils.errors import UserError
 
-    overrides = {k: v for k, v in vars(args).items() if k in load_defaults() and v is not None}
+    keys = load_defaults()
+    overrides = {k: v for k, v in vars(args).items() if k in keys and v is not None}
     if not args.resume and not args.data:
         raise UserError("--data is required (a data.yaml), unless --resume is given")
     run_dir = train(args.model, args.data, config=args.config, resume=args.resume, **overrides)

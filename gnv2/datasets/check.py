@@ -17,6 +17,7 @@ from tqdm import tqdm
 from gnv2.datasets.config import SPLITS, label_path_for
 from gnv2.datasets.imageio import ImageDecodeError, read_image
 from gnv2.datasets.labels import Problem, parse_label_text
+from gnv2.utils.checks import check_count
 
 # Files that labelling tools write beside labels and that are not labels.
 NOT_LABELS = frozenset({"classes.txt", "predefined_classes.txt"})
@@ -71,6 +72,9 @@ def check_sample(image, nc: int, label=None) -> SampleRecord:
     if has_label:  # an empty label file means "no objects", as YOLO tools write it
         rows, label_problems = _check_label(label, nc)
         problems += label_problems
+    elif label.is_dir():  # not "no label": the image would silently train as a background
+        problems.append(Problem(str(label), None, "label path is a folder, not a label file"))
+        has_label = True
     return SampleRecord(str(image), str(label) if has_label else None, shape, rows, problems)
 
 
@@ -94,7 +98,7 @@ def orphan_labels(records):
         if not folder.is_dir():
             continue
         for txt in sorted(folder.glob("*.txt")):
-            if str(txt) not in used and txt.name not in NOT_LABELS:
+            if str(txt) not in used and txt.name not in NOT_LABELS and txt.is_file():
                 orphans.append(Problem(str(txt), None, "label without image"))
     return orphans
 
@@ -128,6 +132,8 @@ def _split_leaks(cfg):
 
 def check_dataset(cfg: dict, workers: Optional[int] = None) -> CheckReport:
     """Check every split of a loaded data config (see ``load_data_config``)."""
+    if workers is not None:
+        check_count(workers, "workers", 0)
     split_images = {s: cfg[s] for s in SPLITS if cfg.get(s)}
     unique = sorted({p for images in split_images.values() for p in images})
     records = check_samples(unique, cfg["nc"], workers)

@@ -74,6 +74,12 @@ def _parse_names(raw, where: str):
         raise ConfigError(f"{where}: 'names' must be a list or a mapping {{id: name}}")
     if not names:
         raise ConfigError(f"{where}: 'names' is empty")
+    first = {}
+    for i, name in enumerate(names):
+        if name in first:  # two ids of one name would merge in every per-class count and plot
+            raise ConfigError(f"{where}: 'names' lists {name!r} twice (class {first[name]} and class {i}); "
+                              "give each class its own name")
+        first[name] = i
     return names
 
 

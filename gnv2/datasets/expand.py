@@ -23,6 +23,7 @@ from gnv2.datasets.config import label_path_for, load_data_config
 from gnv2.datasets.imageio import encode_image, read_image
 from gnv2.datasets.labels import format_label_lines, pixel_to_normalized
 from gnv2.datasets.yolo_writer import LOG, data_yaml_text, holdout, require_empty_out
+from gnv2.utils.checks import check_count
 from gnv2.utils.errors import UserError
 from gnv2.utils.fileio import atomic_write_text
 
@@ -100,6 +101,7 @@ def expand_dataset(data, out, factor: int = 5, seed: int = 0, val_fraction=None,
     """Split first, expand train ``factor`` times, copy val/test untouched; returns a summary dict."""
     if factor < 1:
         raise UserError(f"--factor must be at least 1 (got {factor})")
+    check_count(workers, "workers", 0)
     cfg = load_data_config(data)
     out = Path(out)
     require_empty_out(out)

@@ -14,6 +14,7 @@ import numpy as np
 
 from gnv2.datasets.labels import format_label_lines, pixel_to_normalized
 from gnv2.utils.boxes import clip_boxes
+from gnv2.utils.checks import check_out_dir
 from gnv2.utils.errors import DataError, UserError
 from gnv2.utils.fileio import atomic_write_text
 
@@ -46,6 +47,7 @@ def clean_boxes(record: Record):
 
 def require_empty_out(out: Path, why="output folder is not empty"):
     """Refuse a non-empty ``out``: a dataset written over old files would mix with them unnoticed."""
+    out = check_out_dir(out)
     if out.exists() and any(out.iterdir()):
         raise UserError(f"{out}: {why}; choose a new --out")
 
@@ -124,7 +126,15 @@ def write_yolo_dataset(records, names, out, val_fraction=0.2, seed=0) -> dict:
 
 
 def find_image(name: str, candidates, origin: str) -> Path:
-    """The first existing ``folder / name`` among ``candidates``; a DataError naming them otherwise."""
+    """The first existing ``folder / name`` among ``candidates``; a DataError naming them otherwise.
+
+    ``name`` comes from an annotation file, so it may only name a file inside those folders: an absolute
+    path or a ``..`` would make a converter read (and copy into the dataset) any file on the machine.
+    """
+    rel = Path(str(name).replace("\\", "/"))
+    if rel.is_absolute() or ".." in rel.parts:
+        raise DataError(f"{origin}: image name {name!r} points outside the image folders; annotation files must "
+                        "name images relative to their folder (pass --images DIR for images kept elsewhere)")
     tried = []
     for folder in candidates:
         if folder is None:

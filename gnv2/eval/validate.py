@@ -18,6 +18,7 @@ from gnv2.eval.plots import save_metric_plots
 from gnv2.runtime.loader import open_predictor
 from gnv2.runtime.nms import postprocess
 from gnv2.utils.boxes import scale_boxes
+from gnv2.utils.checks import check_count, check_device, check_fraction, check_out_dir
 from gnv2.utils.defaults import load_defaults
 from gnv2.utils.errors import ConfigError
 
@@ -96,24 +97,25 @@ def validate_weights(weights, data, split="val", imgsz=None, batch=16, conf=None
     ``conf``, ``iou`` and ``max_det`` left at None are those of configs/train/default.yaml.
     """
     recipe = load_defaults()
-    conf = recipe["conf"] if conf is None else conf
-    iou = recipe["iou"] if iou is None else iou
-    max_det = recipe["max_det"] if max_det is None else max_det
-    device = torch.device(device or ("cuda" if torch.cuda.is_available() else "cpu"))
-    predictor, names, trained_size, end2end = open_predictor(weights, device)
+    conf = check_fraction(recipe["conf"] if conf is None else conf, "conf")
+    iou = check_fraction(recipe["iou"] if iou is None else iou, "iou")
+    max_det = check_count(recipe["max_det"] if max_det is None else max_det, "max_det", 1)
+    batch, workers = check_count(batch, "batch", 1), check_count(workers, "workers", 0)
+    out = check_out_dir(out) if (save_json or plots) else Path(out)
+    device = torch.device(check_device(device) or ("cuda" if torch.cuda.is_available() else "cpu"))
     data_cfg = load_data_config(data)
+    predictor, names, size, end2end = open_predictor(weights, device, imgsz)
     if list(data_cfg["names"]) != names:
         raise ConfigError(f"{data_cfg['yaml_file']}: classes {list(data_cfg['names'])} differ from the "
                           f"weights' classes {names} ({weights})")
     images = data_cfg.get(split)
     if not images:
         raise ConfigError(f"{data_cfg['yaml_file']}: no '{split}' split")
-    size = int(imgsz or trained_size or 640)
+    size = int(size or 640)
     loader = build_dataloader(images, names, size, batch, augment=False, hyp={}, workers=workers, shuffle=False)
     half = bool(half and device.type == "cuda" and isinstance(predictor, nn.Module))
     if half:
         predictor = predictor.half()
-    out = Path(out)
     metrics = evaluate(predictor, loader, names, conf=conf, iou=iou, max_det=max_det, end2end=end2end,
                        device=device, half=half, progress=progress, save_json_dir=out if save_json else None)
     if plots:

@@ -13,6 +13,7 @@ from gnv2.export.opencv import opencv_model, write_opencv_sidecar
 from gnv2.export.parity import FP32_TOL, ParityError, check_parity
 from gnv2.runtime.loader import load_model
 from gnv2.runtime.metadata import sidecar_path
+from gnv2.utils.checks import check_count, check_fraction, check_imgsz, check_out_file
 from gnv2.utils.errors import UserError
 
 FORMATS = ("onnx", "onnx-opencv", "onnx-fp16", "onnx-int8", "engine")
@@ -38,15 +39,21 @@ def export(model, format="onnx", imgsz=None, batch=1, dynamic=False, opset=17, n
     """
     if format not in FORMATS:
         raise UserError(f"--format {format!r}: choose one of {', '.join(FORMATS)}")
-    if int(batch) < 1:
-        raise UserError(f"--batch must be >= 1, got {batch}")
+    batch = check_count(batch, "batch", 1)
+    if nms:
+        conf, iou = check_fraction(conf, "conf"), check_fraction(iou, "iou")
+        max_det = check_count(max_det, "max_det", 1)
+    if calib is not None:
+        calib = check_count(calib, "calib", 1)
+    out = None if out is None else check_out_file(out)
     if format == "engine":
         from gnv2.runtime.engine import require_tensorrt
 
         require_tensorrt()  # fail before any work on machines without TensorRT + CUDA
     loaded = load_model(model)  # a zoo name or YAML: random weights (benchmarks, smoke tests)
-    model, imgsz = loaded.model, int(imgsz or loaded.imgsz or 640)
-    out = Path(out) if out else default_out(model, loaded.path, format)
+    model = loaded.model
+    imgsz = int(loaded.imgsz or 640) if imgsz is None else check_imgsz(imgsz, int(model.stride.max()))
+    out = out or check_out_file(default_out(model, loaded.path, format))
     if format == "onnx-opencv":  # the graph OpenCV 4.5+ DNN imports (gnv2/export/opencv.py)
         model = opencv_model(model, nms=nms, dynamic=dynamic, batch=batch)
     with tempfile.TemporaryDirectory(prefix="gnv2_export_") as tmp:

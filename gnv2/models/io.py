@@ -7,12 +7,13 @@ A gnv2 ``.pt`` is a dict: ``format``, ``version``, ``model_cfg`` (JSON string of
 import io
 import json
 import pickle
+import re
 import zipfile
 from pathlib import Path
 
 import torch
 
-from gnv2.utils.errors import CheckpointError
+from gnv2.utils.errors import CheckpointError, UserError
 from gnv2.utils.fileio import atomic_write_bytes
 
 FORMAT = "gnv2"
@@ -44,8 +45,40 @@ def save_weights(model, path, half=True, extra=None):
     return Path(path)
 
 
+def _unsafe_global(error) -> str:
+    """The object torch refused to unpickle (``module.Name``), without its advice to load it unsafely."""
+    found = re.search(r"Unsupported global: GLOBAL ([\w.]+)", str(error))
+    return found.group(1) if found else "an object that is not a tensor or a plain container"
+
+
+def _check_contents(ckpt, path):
+    """What every reader of a gnv2 file relies on: a JSON model config, a state dict, a list of names."""
+    cfg_text = ckpt.get("model_cfg")
+    try:
+        cfg = json.loads(cfg_text) if isinstance(cfg_text, str) else None
+    except json.JSONDecodeError as e:
+        raise CheckpointError(f"{path}: its model_cfg is not valid JSON ({e.msg}, char {e.pos}); the file is damaged "
+                              "or was not written by gnv2") from None
+    if not isinstance(cfg, dict) or not isinstance(cfg.get("nc"), int) or cfg["nc"] < 1:
+        raise CheckpointError(f"{path}: lacks a model config (model_cfg: the JSON of the model YAML with nc); "
+                              "it was not written by gnv2")
+    state = ckpt["model"]
+    if not isinstance(state, dict) or not state or not all(isinstance(v, torch.Tensor) for v in state.values()):
+        raise CheckpointError(f"{path}: 'model' is a {type(state).__name__}, not a state dict of tensors; the "
+                              "file was not written by gnv2")
+    names = ckpt.get("names")
+    if names is not None and (not isinstance(names, (list, tuple)) or len(names) != cfg["nc"]
+                              or not all(isinstance(n, str) for n in names)):
+        raise CheckpointError(f"{path}: 'names' must be a list of {cfg['nc']} class names, got {names!r:.60}")
+    return cfg
+
+
 def read_checkpoint(path):
-    """Load a gnv2 weights/checkpoint dict, refusing anything that would need arbitrary unpickling."""
+    """Load a gnv2 weights/checkpoint dict, refusing anything that would need arbitrary unpickling.
+
+    The contents are checked too (config, weights, names), so a file that loads but holds the wrong
+    things is one CheckpointError line here, not a KeyError wherever it is first used.
+    """
     path = Path(path)
     if not path.is_file():
         raise CheckpointError(f"{path}: weights file not found")
@@ -54,12 +87,13 @@ def read_checkpoint(path):
     try:
         ckpt = torch.load(path, map_location="cpu", weights_only=True)
     except pickle.UnpicklingError as e:
-        first = str(e).strip().splitlines()[0] if str(e).strip() else "unsupported object"
-        raise CheckpointError(f"{path}: refused: the file holds objects that would need unsafe unpickling ({first})") from None
+        raise CheckpointError(f"{path}: refused: it holds {_unsafe_global(e)}, which only unsafe unpickling could "
+                              "load; gnv2 weights hold tensors and plain data only") from None
     except (RuntimeError, EOFError, zipfile.BadZipFile, ValueError, OSError) as e:
         raise CheckpointError(f"{path}: not a readable weights file (corrupt or truncated?): {str(e).splitlines()[0]}") from None
     if not isinstance(ckpt, dict) or ckpt.get("format") != FORMAT or "model" not in ckpt:
         raise CheckpointError(f"{path}: not a gnv2 weights file (expected a dict with format='gnv2')")
+    _check_contents(ckpt, path)
     return ckpt
 
 
@@ -69,8 +103,16 @@ def load_weights(path, key="model"):
 
     ckpt = read_checkpoint(path)
     cfg = json.loads(ckpt["model_cfg"])
-    model = model_from_config(cfg, names=ckpt.get("names"), model_name=ckpt.get("model_name"))
-    state = {k: v.float() if v.is_floating_point() else v for k, v in ckpt[key].items()}
+    try:
+        model = model_from_config(cfg, names=ckpt.get("names"), model_name=ckpt.get("model_name"))
+    except UserError as e:
+        raise CheckpointError(f"{path}: its stored model config cannot be built: {e}") from None
+    except (KeyError, TypeError, ValueError, IndexError) as e:  # a config from a file, not from our code
+        raise CheckpointError(f"{path}: its stored model config cannot be built ({type(e).__name__}: {e})") from None
+    state = ckpt[key]
+    if not isinstance(state, dict) or not all(isinstance(v, torch.Tensor) for v in state.values()):
+        raise CheckpointError(f"{path}: '{key}' is not a state dict of tensors")
+    state = {k: v.float() if v.is_floating_point() else v for k, v in state.items()}
     try:
         model.load_state_dict(state)
     except RuntimeError as e:

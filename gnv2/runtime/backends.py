@@ -14,6 +14,7 @@ import torch
 
 from gnv2.runtime.metadata import build_metadata, parse_props
 from gnv2.runtime.onnxfile import check_file, first_line
+from gnv2.utils.checks import check_imgsz
 from gnv2.utils.errors import CheckpointError, UserError
 
 
@@ -58,6 +59,36 @@ def make_session(path, threads=None, providers=None, profile_prefix=None, spin=T
         raise CheckpointError(f"{path}: not a loadable ONNX model (corrupt or truncated?): {first_line(e)}") from None
 
 
+def check_output_shape(shape, meta, path):
+    """A detector's output: (B, 4+nc, anchors), or (N, 7) detections after in-graph NMS; True when it is.
+
+    Symbolic (named) dimensions pass; a graph of some other model is refused in one line before its
+    output reaches the decoder, where it would fail as a shape error deep inside NMS.
+    """
+    nc = len(meta["names"])
+    expected = (None, 7) if meta.get("nms") else (None, 4 + nc, None)
+    shape = list(shape)
+    if len(shape) == len(expected) and all(e is None or not isinstance(d, int) or d == e
+                                           for d, e in zip(shape, expected)):
+        return True
+    want = "(N, 7) detections" if meta.get("nms") else f"(batch, 4+nc = {4 + nc}, anchors)"
+    raise CheckpointError(f"{path}: output shape {tuple(shape)} is not a gnv2 detector's {want} for its "
+                          f"{nc} classes; export the model with `gnv2 export`")
+
+
+def resolve_imgsz(requested, meta, path):
+    """The input size to feed: the export's (or a checkpoint's) by default; ``requested`` only where the
+    graph takes any size, and then a multiple of its largest stride."""
+    if requested is None:
+        return int(meta["imgsz"][0])
+    size = check_imgsz(requested, max(int(s) for s in meta["stride"]))
+    fixed = int(meta["imgsz"][0])
+    if not meta.get("dynamic") and size != fixed:
+        raise UserError(f"--imgsz {size}: {path} was exported for fixed {fixed}x{fixed} inputs; leave --imgsz out, "
+                        f"or re-export with `gnv2 export --dynamic` (or `--imgsz {size}`)")
+    return size
+
+
 class OnnxBackend:
     """An onnxruntime session over a gnv2 ONNX export, loaded once."""
 
@@ -70,16 +101,27 @@ class OnnxBackend:
         self.input_name = inp.name
         self.fixed_batch = inp.shape[0] if isinstance(inp.shape[0], int) else None
         self.fixed_size = tuple(inp.shape[2:]) if all(isinstance(s, int) for s in inp.shape[2:]) else None
-        self.output_name = self.session.get_outputs()[0].name
+        output = self.session.get_outputs()[0]
+        self.output_name = output.name
+        fixed = self.fixed_size
+        if fixed is not None and (self.meta.get("dynamic") or list(fixed) != list(self.meta["imgsz"])):
+            raise CheckpointError(f"{self.path}: its metadata (imgsz {self.meta['imgsz']}, dynamic "
+                                  f"{bool(self.meta.get('dynamic'))}) does not match the graph's fixed "
+                                  f"{fixed[0]}x{fixed[1]} input; re-export it with `gnv2 export`")
+        check_output_shape(output.shape, self.meta, self.path)
 
     def run(self, x):
         x = np.ascontiguousarray(x, dtype=np.float32)
         if self.fixed_size is not None and tuple(x.shape[2:]) != self.fixed_size:
-            raise UserError(f"{self.path}: exported for {self.fixed_size[0]}x{self.fixed_size[1]} inputs, got "
-                            f"{x.shape[2]}x{x.shape[3]}; pass --imgsz {self.fixed_size[0]} or re-export with --dynamic")
+            raise UserError(f"{self.path}: exported for fixed {self.fixed_size[0]}x{self.fixed_size[1]} inputs, got "
+                            f"{x.shape[2]}x{x.shape[3]}; leave --imgsz out (the export's size is used) or re-export "
+                            f"with `gnv2 export --dynamic`")
         if self.fixed_batch is None or self.fixed_batch == len(x):
-            return self.session.run([self.output_name], {self.input_name: x})[0]
-        return self.run_in_chunks(x)
+            out = self.session.run([self.output_name], {self.input_name: x})[0]
+        else:
+            out = self.run_in_chunks(x)
+        check_output_shape(out.shape, self.meta, self.path)
+        return out
 
     def run_in_chunks(self, x):
         """A fixed-batch graph fed a different batch: run it chunk by chunk (the last one padded)."""
@@ -112,10 +154,11 @@ class TorchBackend:
 
     def __init__(self, loaded, threads=None, imgsz=None):
         self.path = loaded.path
+        size = int(loaded.imgsz or 640) if imgsz is None else check_imgsz(imgsz, int(loaded.model.stride.max()))
+        self.meta = build_metadata(loaded.model, size, "torch", batch=1, dynamic=True)
         self.model = deploy_copy(loaded.model)
         if threads:
             torch.set_num_threads(int(threads))
-        self.meta = build_metadata(loaded.model, int(imgsz or loaded.imgsz or 640), "torch", batch=1, dynamic=True)
 
     def run(self, x):
         with torch.no_grad():

@@ -14,9 +14,11 @@ import numpy as np
 import torch
 
 from gnv2.augment.geometry import letterbox
+from gnv2.runtime.backends import resolve_imgsz
 from gnv2.runtime.loader import open_backend
 from gnv2.runtime.nms import postprocess, split_by_image
 from gnv2.utils.boxes import scale_boxes
+from gnv2.utils.checks import check_count, check_fraction
 from gnv2.utils.errors import UserError
 
 DYNAMIC_CLASSES = ("person", "cow")
@@ -65,13 +67,15 @@ class Detector:
     """
 
     def __init__(self, path, conf=0.25, iou=0.7, max_det=300, threads=None, providers=None, imgsz=None):
+        self.conf, self.iou = check_fraction(conf, "conf"), check_fraction(iou, "iou")
+        self.max_det = check_count(max_det, "max_det", 1)
+        threads = None if threads is None else check_count(threads, "threads", 1)
         self.backend = open_backend(path, threads=threads, providers=providers, imgsz=imgsz)
         self.meta = self.backend.meta
         self.names = list(self.meta["names"])
-        self.imgsz = int(imgsz or self.meta["imgsz"][0]) if self.meta.get("dynamic") else int(self.meta["imgsz"][0])
+        self.imgsz = resolve_imgsz(imgsz, self.meta, path)
         self.end2end = bool(self.meta.get("end2end"))
         self.in_graph_nms = bool(self.meta.get("nms"))
-        self.conf, self.iou, self.max_det = float(conf), float(iou), int(max_det)
 
     def __call__(self, frame):
         return self.detect_batch([frame])[0]
@@ -99,6 +103,8 @@ def as_bgr(frame):
     frame = np.asarray(frame)
     if frame.dtype != np.uint8:
         raise UserError(f"Detector expects uint8 BGR frames, got dtype {frame.dtype}")
+    if frame.ndim in (2, 3) and 0 in frame.shape[:2]:
+        raise UserError(f"Detector got an empty frame (shape {frame.shape}); pass an image of at least 1x1 pixels")
     if frame.ndim == 2:
         return cv2.cvtColor(frame, cv2.COLOR_GRAY2BGR)
     if frame.ndim != 3 or frame.shape[2] not in (3, 4):

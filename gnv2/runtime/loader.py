@@ -13,7 +13,8 @@ from torch import nn
 
 from gnv2.models import build_model
 from gnv2.models.io import load_weights
-from gnv2.runtime.backends import OnnxBackend, OnnxPredictor, TorchBackend
+from gnv2.runtime.backends import OnnxBackend, OnnxPredictor, TorchBackend, resolve_imgsz
+from gnv2.utils.checks import check_imgsz
 from gnv2.utils.errors import ConfigError, UserError
 
 EXPORT_SUFFIXES = (".onnx", ".engine")
@@ -69,13 +70,19 @@ def open_backend(path, threads=None, providers=None, imgsz=None):
     raise UserError(f"{path}: unknown weights kind {suffix!r}; expected .onnx, .engine or .pt")
 
 
-def open_predictor(weights, device):
-    """(predictor, names, trained imgsz or None, end2end) to score: a gnv2 .pt on ``device`` or a raw .onnx."""
+def open_predictor(weights, device, imgsz=None):
+    """(predictor, names, input size, end2end) to score: a gnv2 .pt on ``device`` or a raw .onnx.
+
+    The size is ``imgsz`` when given (checked against the model's stride, and against an export's fixed
+    input), else the size the checkpoint trained at or the export was made for (None: unknown).
+    """
     suffix = Path(weights).suffix.lower()
     if suffix == ".onnx":
         runner = OnnxPredictor(weights)
-        return runner, runner.names, runner.imgsz, runner.end2end
+        return runner, runner.names, resolve_imgsz(imgsz, runner.meta, weights), runner.end2end
     if suffix != ".pt":
         raise UserError(f"{weights}: expected a .pt or .onnx weights file")
     loaded = load_model(weights)
-    return loaded.model.to(device), list(loaded.model.names), loaded.imgsz, bool(loaded.model.end2end)
+    model = loaded.model
+    size = loaded.imgsz if imgsz is None else check_imgsz(imgsz, int(model.stride.max()))
+    return model.to(device), list(model.names), size, bool(model.end2end)

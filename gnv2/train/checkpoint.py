@@ -101,7 +101,10 @@ def save_checkpoint(ckpt: dict, path) -> Path:
 
 
 def is_resumable(ckpt: dict) -> bool:
-    return all(ckpt.get(k) is not None for k in ("train_model", "optimizer", "rng"))
+    """Training state to continue from, and the run config that says what was trained on what."""
+    config = ckpt.get("config")
+    return (all(ckpt.get(k) is not None for k in ("train_model", "optimizer", "rng"))
+            and isinstance(config, dict) and "model" in config and "data" in config)
 
 
 def strip_checkpoint(path) -> Path:

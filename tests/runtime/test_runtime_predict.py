@@ -62,3 +62,19 @@ def test_predict_rejects_unknown_source(finder, tmp_path, capsys):
     bad.write_text("x")
     code, out, err = run_cli(["predict", "--weights", finder, "--source", bad, "--out", tmp_path / "o"], capsys)
     assert code == 2 and len(err.strip().splitlines()) == 1 and "not an image" in err
+
+
+def test_predict_skips_a_zero_byte_frame_with_one_warning_and_writes_the_others(finder, tmp_path, capsys, caplog):
+    src = tmp_path / "frames"
+    src.mkdir()
+    for i in (0, 2):
+        cv2.imwrite(str(src / f"f{i}.png"), frame_with_objects(360, 640, PERSON, COW))
+    (src / "f1.png").write_bytes(b"")  # a camera that died mid-write
+    code, out, err = run_cli(["predict", "--weights", finder, "--source", src, "--out", tmp_path / "p"], capsys)
+    assert code == 0, err
+    assert "2 image(s), 4 detection(s)" in out
+    assert sorted(p.name for p in (tmp_path / "p").iterdir()) == ["f0.jpg", "f0.json", "f2.jpg", "f2.json"]
+    for i in (0, 2):
+        check_record(json.loads((tmp_path / "p" / f"f{i}.json").read_text()))
+    warnings = [r.getMessage() for r in caplog.records if r.levelname == "WARNING"]
+    assert warnings == [f"skipping {src / 'f1.png'}: zero-byte file"]
