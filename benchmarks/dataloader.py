@@ -1,14 +1,28 @@
-"""Images per second of the training data pipeline (mosaic on, imgsz 640, batch 16), 0 and 2 workers,
-and where the time goes: decoding (read + resize), mosaic paste, affine warp, HSV/flip, collate.
+"""Images per second of the training data pipeline (mosaic on, imgsz 640, batch 16), and where the time goes.
+
+Default: 0 and 2 workers over --batches batches, with the share of decoding (read + resize), mosaic paste,
+affine warp, HSV/flip and collate (wrappers around the stage functions in one process, so every call is
+counted; the worker run is timed end to end only). The images are decoded each time here (cache none), to
+show the cost of each stage.
+
+--reference ../shared/bench/reference.sh: gnv2 beside the reference implementation on the same images, each
+in a fresh process as a training run would use it (gnv2 with its default image cache, 2 workers), both
+timed the same way: full passes over the train split after the loader is built, images per second of
+each pass, median of --rounds passes; the two processes alternate twice. gnv2's figure with the time to
+build its loader (indexing and, when the cache is on, decoding every image once) is printed beside it.
 
 Input: the real photos in ../shared/data/coco256 when present, else a synthetic barn set at 640.
-Stage shares come from the single-process run (wrappers around the stage functions, one process so
-every call is counted); the worker runs are timed end to end only.
 
     .venv/bin/python benchmarks/dataloader.py [--batches 12] [--imgsz 640] [--batch 16]
+    .venv/bin/python benchmarks/dataloader.py --reference ../shared/bench/reference.sh
 """
 
 import argparse
+import json
+import os
+import statistics
+import subprocess
+import sys
 import tempfile
 import time
 from collections import defaultdict
@@ -16,6 +30,7 @@ from pathlib import Path
 
 import gnv2.augment.pipeline as pipeline
 from gnv2.datasets import build_dataloader, load_data_config
+from gnv2.utils.defaults import load_defaults
 
 COCO256 = Path(__file__).resolve().parents[1] / ".." / "shared" / "data" / "coco256"
 
@@ -42,8 +57,8 @@ def _timed(fn, key, totals):
 
 
 def _run(images, names, args, workers, totals=None):
-    loader = build_dataloader(images, names, args.imgsz, args.batch, augment=True, hyp={}, workers=workers,
-                              shuffle=True, seed=0, cache_dir=args.cache_dir)
+    loader = build_dataloader(images, names, args.imgsz, args.batch, augment=True, hyp=load_defaults(),
+                              workers=workers, shuffle=True, seed=0, cache_dir=args.cache_dir, cache="none")
     if totals is not None:
         ds = loader.dataset
         ds.load = _timed(ds.load, "decode", totals)
@@ -65,12 +80,73 @@ def _run(images, names, args, workers, totals=None):
     return n / (time.perf_counter() - t), time.perf_counter() - t
 
 
+def passes(args):
+    """gnv2's side of --reference, in this fresh process: build the loader, then full passes; one JSON line."""
+    cfg = load_data_config(args.data)
+    t = time.perf_counter()
+    loader = build_dataloader(cfg["train"], cfg["names"], args.imgsz, args.batch, augment=True,
+                              hyp=load_defaults(), workers=args.workers, shuffle=True, seed=0, cache=args.cache)
+    build = time.perf_counter() - t
+    rates = []
+    for epoch in range(args.rounds):
+        loader.dataset.set_epoch(epoch)
+        n, t = 0, time.perf_counter()
+        for batch in loader:
+            n += len(batch["paths"])
+        rates.append(n / (time.perf_counter() - t))
+    first = len(loader.dataset) / (build + len(loader.dataset) / rates[0])
+    print(json.dumps({"impl": "gnv2", "img_per_s_median": statistics.median(rates), "img_per_s_all": rates,
+                      "build_s": build, "cached": loader.dataset.images is not None,
+                      "first_pass_with_build_img_per_s": first}))
+
+
+def compare(args):
+    data = COCO256 / "data.yaml"
+    if not data.is_file():
+        raise SystemExit(f"--reference needs the real images of {COCO256}")
+    common = ["--data", str(data), "--imgsz", str(args.imgsz), "--batch", str(args.batch),
+              "--workers", str(args.workers)]
+    jobs = {"gnv2": [sys.executable, __file__, "--passes", "--rounds", str(args.rounds), "--cache", args.cache],
+            "reference": ["bash", args.reference, "dataloader", "--rounds", str(args.rounds)]}
+    got = {}
+    for r in range(2):
+        for impl in (("reference", "gnv2") if r == 0 else ("gnv2", "reference")):
+            out = subprocess.run(jobs[impl] + common, check=True, capture_output=True, text=True).stdout
+            res = json.loads([x for x in out.splitlines() if x.startswith("{")][-1])
+            got.setdefault(impl, []).append(res)
+            more = (f", loader built in {res['build_s']:.1f} s (cache {'on' if res['cached'] else 'off'}), "
+                    f"first pass with the build {res['first_pass_with_build_img_per_s']:.1f} img/s"
+                    if impl == "gnv2" else "")
+            print(f"{impl:>9}: passes {', '.join(f'{x:.1f}' for x in res['img_per_s_all'])} img/s{more}", flush=True)
+    med = {impl: statistics.median(x["img_per_s_median"] for x in rs) for impl, rs in got.items()}
+    print(f"coco256 train ({args.imgsz} px, batch {args.batch}, {args.workers} workers, mosaic on): gnv2 "
+          f"{med['gnv2']:.1f} img/s, reference {med['reference']:.1f} img/s -> {med['gnv2'] / med['reference']:.2f}x")
+
+
+def cpu_model():
+    for line in open("/proc/cpuinfo"):
+        if line.startswith("model name"):
+            return line.split(":", 1)[1].strip()
+    return "unknown CPU"
+
+
 def main():
     p = argparse.ArgumentParser(description=__doc__.splitlines()[0])
     p.add_argument("--batches", type=int, default=12)
     p.add_argument("--imgsz", type=int, default=640)
     p.add_argument("--batch", type=int, default=16)
+    p.add_argument("--reference", help="../shared/bench/reference.sh: compare with the reference implementation")
+    p.add_argument("--workers", type=int, default=2)
+    p.add_argument("--rounds", type=int, default=3)
+    p.add_argument("--cache", default=load_defaults()["cache"], help="gnv2's image cache for --reference")
+    p.add_argument("--passes", action="store_true", help=argparse.SUPPRESS)
+    p.add_argument("--data", help=argparse.SUPPRESS)
     args = p.parse_args()
+    print(f"CPU: {cpu_model()}, {os.cpu_count()} cores", flush=True)
+    if args.passes:
+        return passes(args)
+    if args.reference:
+        return compare(args)
     with tempfile.TemporaryDirectory() as tmp:
         args.cache_dir = Path(tmp) / "cache"
         images, names, source = _input_images(tmp)

@@ -14,6 +14,7 @@ from torch.utils.data import Dataset
 from gnv2.augment.geometry import resize_long_side
 from gnv2.augment.pipeline import resolve_hyp, train_sample, val_sample
 from gnv2.datasets.cache import default_cache_file, index_samples
+from gnv2.datasets.image_cache import fill_cache, resized_bytes, wants_cache
 from gnv2.datasets.imageio import ImageDecodeError, jpeg_reduce_factor, read_image
 from gnv2.utils.errors import DataError
 
@@ -41,7 +42,7 @@ class YoloDataset(Dataset):
     """Images of a YOLO-layout split with their labels; items follow the dataset-item contract."""
 
     def __init__(self, images, names, imgsz=640, augment=False, hyp=None, seed=0, cache_dir=None,
-                 check_workers=None):
+                 check_workers=None, cache="none", cache_copies=1):
         images = list(images)
         if not images:
             raise DataError("no images given to the dataset")
@@ -62,6 +63,9 @@ class YoloDataset(Dataset):
         self.epoch = 0
         self.mosaic = self.augment and self.hyp["mosaic"] > 0
         self.skip_next = 0
+        self.images = None  # decoded, resized images when cached (see gnv2.datasets.image_cache)
+        if wants_cache(cache, resized_bytes(self.shapes, self.imgsz), cache_copies):
+            self.images = fill_cache(self.decode, len(self), desc=f"caching {len(self)} images")
 
     def __len__(self):
         return len(self.files)
@@ -78,14 +82,19 @@ class YoloDataset(Dataset):
         """Turn mosaic off (YOLOv8's last ``close_mosaic`` epochs train on single letterboxed images)."""
         self.mosaic = False
 
-    def load(self, index: int):
-        """Decode image ``index`` resized to long side S; boxes in those pixels: (image, boxes, classes)."""
-        h0, w0 = self.shapes[index]
+    def decode(self, index: int):
+        """Image ``index`` read from its file and resized to long side S."""
         try:
-            image = read_image(self.files[index], reduce=jpeg_reduce_factor((h0, w0), self.imgsz))
+            image = read_image(self.files[index], reduce=jpeg_reduce_factor(self.shapes[index], self.imgsz))
         except ImageDecodeError as e:  # it passed the check, so the file changed under us
             raise DataError(f"{self.files[index]}: {e} (the file changed after it was indexed)") from None
-        image, _ = resize_long_side(image, self.imgsz)
+        return resize_long_side(image, self.imgsz)[0]
+
+    def load(self, index: int):
+        """Image ``index`` resized to long side S (cached or decoded) with its boxes in those pixels:
+        (image, boxes, classes). A cached image is read-only: augmentations make new arrays."""
+        h0, w0 = self.shapes[index]
+        image = self.images[index] if self.images is not None else self.decode(index)
         r = self.imgsz / max(h0, w0)
         rows = self.labels[index]
         boxes = rows[:, 1:] * np.array([w0 * r, h0 * r, w0 * r, h0 * r], np.float32)

@@ -77,13 +77,15 @@ def _init_worker(_worker_id):
 
 def build_dataloader(images, names, imgsz, batch, augment: bool, hyp: dict = None, workers: int = 0,
                      shuffle: bool = None, seed: int = 0, rank: int = 0, world_size: int = 1,
-                     cache_dir=None) -> DataLoader:
+                     cache_dir=None, cache="none") -> DataLoader:
     """A DataLoader over ``images`` yielding batch dicts; ``loader.dataset`` is the YoloDataset.
 
     augment=True: mosaic + affine + HSV + flips (train); False: letterbox only (val). ``shuffle``
-    defaults to ``augment``. With world_size > 1 each rank reads its DistributedSampler share.
+    defaults to ``augment``. With world_size > 1 each rank reads its DistributedSampler share. ``cache``
+    (auto | ram | none) keeps the decoded images in RAM (gnv2.datasets.image_cache).
     """
-    dataset = YoloDataset(images, names, imgsz=imgsz, augment=augment, hyp=hyp, seed=seed, cache_dir=cache_dir)
+    dataset = YoloDataset(images, names, imgsz=imgsz, augment=augment, hyp=hyp, seed=seed, cache_dir=cache_dir,
+                          cache=cache, cache_copies=world_size)
     shuffle = augment if shuffle is None else shuffle
     if world_size > 1:
         base = DistributedSampler(dataset, num_replicas=world_size, rank=rank, shuffle=shuffle, seed=seed)

@@ -43,15 +43,19 @@ def train(model="yolov8n", data=None, config=None, resume=None, **overrides) -> 
     """
     from gnv2.models.io import read_checkpoint
     from gnv2.train.checkpoint import is_resumable
-    from gnv2.train.config import resolve_config
+    from gnv2.train.config import given_keys, resolve_config
     from gnv2.train.trainer import Trainer
     from gnv2.utils.errors import CheckpointError, UserError
 
     if resume:
         path = find_resume_checkpoint(resume, overrides.get("out") or "runs/train")
         ckpt = read_checkpoint(path)
-        if ckpt.get("finished") or not is_resumable(ckpt):
-            raise CheckpointError(f"{path}: this run already finished ({ckpt.get('epoch')} epochs); nothing to resume")
+        if ckpt.get("finished"):
+            raise CheckpointError(f"{path}: this run already finished ({ckpt.get('epoch')} epochs); nothing to resume "
+                                  f"(to train on from its weights: --model {path})")
+        if not is_resumable(ckpt):
+            raise CheckpointError(f"{path}: holds weights but no training state to resume (optimizer, RNG, run "
+                                  f"config); to train from its weights: --model {path}")
         saved = dict(ckpt["config"])
         model, data = saved.pop("model"), saved.pop("data")
         keep = {k: v for k, v in overrides.items() if k in ("device", "workers") and v is not None}
@@ -60,4 +64,4 @@ def train(model="yolov8n", data=None, config=None, resume=None, **overrides) -> 
     if data is None:
         raise UserError("train: no data given (a data.yaml path)")
     cfg = resolve_config(config, **overrides)
-    return Trainer(model, data, cfg).fit()
+    return Trainer(model, data, cfg, given=given_keys(config, **overrides)).fit()

@@ -8,8 +8,11 @@ from pathlib import Path
 
 import yaml
 
+from gnv2.utils.checks import check_count, check_device, check_out_dir, check_positive
 from gnv2.utils.defaults import load_defaults
 from gnv2.utils.errors import ConfigError
+
+CONV_KERNELS = ("auto", "direct", "row-depthwise", "winograd")  # see gnv2.train.kernel_choice
 
 
 def _line_of(text: str, key: str):
@@ -64,6 +67,14 @@ def _coerce(key, value, default, source):
     return value
 
 
+def given_keys(config_file=None, **overrides) -> set:
+    """The keys a user set (in ``config_file`` or as overrides): what ``optimizer: auto`` must not change."""
+    keys = {k for k, v in overrides.items() if v is not None}
+    if config_file:
+        keys |= set(read_config_file(config_file))
+    return {k.replace("-", "_") for k in keys}
+
+
 def resolve_config(config_file=None, **overrides) -> dict:
     """defaults, then ``config_file``, then ``overrides`` (None values leave the key as it is)."""
     defaults = load_defaults()
@@ -88,7 +99,11 @@ def _check(cfg):
             raise ConfigError(f"{key} must be >= 1, got {cfg[key]}")
     if cfg["imgsz"] % 32:
         raise ConfigError(f"imgsz must be a multiple of 32 (the largest stride), got {cfg['imgsz']}")
-    if str(cfg["optimizer"]).lower() not in ("sgd", "adamw"):
-        raise ConfigError(f"optimizer: {cfg['optimizer']!r} is not supported; use SGD or AdamW")
-    if str(cfg["conv_kernel"]).lower() not in ("auto", "winograd", "direct"):
-        raise ConfigError(f"conv_kernel: {cfg['conv_kernel']!r} is not supported; use auto, winograd or direct")
+    if str(cfg["optimizer"]).lower() not in ("auto", "sgd", "adamw"):
+        raise ConfigError(f"optimizer: {cfg['optimizer']!r} is not supported; use auto, SGD or AdamW")
+    if str(cfg["conv_kernel"]).lower() not in CONV_KERNELS:
+        raise ConfigError(f"conv_kernel: {cfg['conv_kernel']!r} is not supported; use {', '.join(CONV_KERNELS)}")
+    check_device(cfg["device"])  # the checks the CLI and the other entry points share (gnv2.utils.checks)
+    check_count(cfg["workers"], "workers", 0)
+    check_positive(cfg["lr0"], "lr0")
+    check_out_dir(cfg["out"])

@@ -72,11 +72,35 @@ def build_scheduler(optimizer, epochs: int, lrf: float, cosine: bool = False):
     return torch.optim.lr_scheduler.LambdaLR(optimizer, lr_lambda=lr_lambda(epochs, lrf, cosine))
 
 
-def warmup_iters(warmup_epochs: float, batches_per_epoch: int, min_iters: int = 100) -> int:
-    """Warm-up length in iterations: at least ``min_iters`` when warm-up is on, none when ``warmup_epochs`` is 0."""
-    if warmup_epochs <= 0:
-        return -1
-    return max(round(warmup_epochs * batches_per_epoch), min_iters)
+def warmup_iters(warmup_epochs: float, batches_per_epoch: int, min_iters: int, epochs: int) -> int:
+    """Warm-up length in iterations: ``warmup_epochs`` of batches, at least ``min_iters``, but never into the
+    final epoch (a short run would otherwise spend most of its budget warming up); -1 for none."""
+    n = min(max(round(warmup_epochs * batches_per_epoch), int(min_iters)), max(int(epochs) - 1, 0) * batches_per_epoch)
+    return n if warmup_epochs > 0 and n > 0 else -1
+
+
+def nominal_steps(n_images: int, batch: int, nbs: int, epochs: int) -> int:
+    """Optimizer steps the run would take at the nominal batch: how long a run is, whatever its batch."""
+    return math.ceil(n_images / max(int(batch), int(nbs))) * int(epochs)
+
+
+def auto_recipe(cfg: dict, explicit, n_images: int, nc: int):
+    """What ``optimizer: auto`` sets, as ({key: value}, one-line reason); ({}, None) for a named optimizer.
+
+    A long run (at least ``short_run_steps`` nominal steps) keeps the YOLOv8 SGD recipe. A short one --
+    fine-tuning a barn set, a grid row, a test -- has too few steps for SGD's lr0 0.01 to settle and for
+    accumulation to ``nbs`` to pay: it takes AdamW at lr0 0.002 * 5 / (4 + nc), beta1 0.9, no raised bias
+    lr in warm-up, and a step every batch (nbs = batch). Keys the user set (``explicit``) are kept.
+    """
+    if str(cfg["optimizer"]).lower() != "auto":
+        return {}, None
+    steps = nominal_steps(n_images, cfg["batch"], cfg["nbs"], cfg["epochs"])
+    if steps >= cfg["short_run_steps"]:
+        return {"optimizer": "SGD"}, f"{steps} nominal steps >= short_run_steps {cfg['short_run_steps']}: SGD"
+    short = {"lr0": round(0.002 * 5 / (4 + nc), 6), "momentum": 0.9, "warmup_bias_lr": 0.0, "nbs": int(cfg["batch"])}
+    chosen = dict({k: v for k, v in short.items() if k not in explicit}, optimizer="AdamW")
+    settings = ", ".join(f"{k} {v}" for k, v in chosen.items() if k != "optimizer")
+    return chosen, f"{steps} nominal steps < short_run_steps {cfg['short_run_steps']}: AdamW ({settings or 'as set'})"
 
 
 def accumulation_steps(batch: int, nbs: int) -> int:

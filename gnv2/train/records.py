@@ -17,7 +17,8 @@ LOSS_NAMES = ("box", "cls", "dfl")
 COLUMNS = (
     ["epoch"]
     + [f"train/{n}_loss" for n in LOSS_NAMES]
-    + ["train/total_loss", "lr/pg0", "lr/pg1", "lr/pg2", "P", "R", "mAP50", "mAP50-95", "fitness", "epoch_time_s"]
+    + ["train/total_loss", "lr/pg0", "lr/pg1", "lr/pg2", "P", "R", "mAP50", "mAP50-95", "fitness"]
+    + ["epoch_time_s", "val_time_s"]
 )
 
 

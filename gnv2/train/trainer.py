@@ -28,11 +28,11 @@ from gnv2.train import checkpoint as ckpt_io
 from gnv2.train import ddp
 from gnv2.train.ema import ModelEMA, unwrap
 from gnv2.train.loss import build_loss
-from gnv2.train.optim import (accumulation_steps, apply_warmup, build_optimizer, build_scheduler, lr_lambda,
-                              scaled_weight_decay, warmup_iters)
+from gnv2.train.kernel_choice import apply_kernels, candidate_sets, choose_kernels, describe
+from gnv2.train.optim import (accumulation_steps, apply_warmup, auto_recipe, build_optimizer, build_scheduler,
+                              lr_lambda, scaled_weight_decay, warmup_iters)
 from gnv2.train.records import LOSS_NAMES, RunFolder, next_run_dir
 from gnv2.train.reporting import write_final_report
-from gnv2.train.train_kernels import use_train_kernels, winograd_available, winograd_pays_off
 from gnv2.utils.errors import ConfigError, UserError
 
 
@@ -49,26 +49,13 @@ def init_seeds(seed: int, deterministic: bool):
         torch.backends.cudnn.benchmark = False
 
 
-def fast_kernels_for(conv_kernel: str, device_type: str) -> dict:
-    """Which fast CPU training kernels to switch on, as keywords of ``use_train_kernels``.
-
-    See gnv2.train.train_kernels for why each helps and when Winograd pays off.
-    """
-    choice = str(conv_kernel).lower()
-    if device_type != "cpu" or choice == "direct":
-        return {"winograd": False, "row_depthwise": False}
-    if choice == "winograd" and not winograd_available():
-        raise ConfigError("conv_kernel: winograd needs NNPACK, which this torch build lacks; use direct or auto")
-    return {"winograd": winograd_available() and (choice == "winograd" or winograd_pays_off()),
-            "row_depthwise": True}
-
-
 class Trainer:
-    def __init__(self, model, data, cfg: dict, resume_from=None):
+    def __init__(self, model, data, cfg: dict, resume_from=None, given=()):
         self.cfg = dict(cfg, model=model if isinstance(model, str) else getattr(model, "model_name", "model"),
                         data=str(data))
         self.model_arg = model
         self.resume_from = resume_from
+        self.given = set(given)  # keys the user set: optimizer auto leaves them as they are
         self.dist = ddp.env_info()
         self.device = ddp.select_device(self.cfg["device"], self.dist)
         self.cuda = self.device.type == "cuda"
@@ -86,8 +73,9 @@ class Trainer:
         resumed = read_checkpoint(self.resume_from) if self.resume_from else None
         model = self._build_model(resumed)
         self.loss_fn = build_loss(model, self.cfg).to(self.device)
-        self._open_run_folder(resumed)
         self._build_loaders(data)
+        self._resolve_auto_settings(model)
+        self._open_run_folder(resumed)
         self._build_optimization(model)
         self.start_epoch, self.start_iter, self.best_fitness, self.opt_steps = 0, 0, 0.0, 0
         self.partial = None
@@ -95,7 +83,8 @@ class Trainer:
             self._restore(model, resumed)
         self.model = ddp.wrap_model(model, self.dist, self.device, self.cfg["sync_bn"] and self.cuda)
         self.nb = len(self.train_loader)
-        self.n_warmup = warmup_iters(self.cfg["warmup_epochs"], self.nb, self.cfg["warmup_min_iters"])
+        self.n_warmup = warmup_iters(self.cfg["warmup_epochs"], self.nb, self.cfg["warmup_min_iters"],
+                                     self.cfg["epochs"])
         self.last_opt_step = self.start_epoch * self.nb + self.start_iter - 1
 
     def _build_model(self, resumed):
@@ -108,11 +97,27 @@ class Trainer:
         model = model.to(self.device).train()
         if self.cuda and self.cfg["channels_last"]:
             model = model.to(memory_format=torch.channels_last)
-        counts = use_train_kernels(model, **fast_kernels_for(self.cfg["conv_kernel"], self.device.type))
-        if self.dist.is_main and any(counts.values()):
-            tqdm.write(f"conv_kernel {self.cfg['conv_kernel']}: {counts['winograd']} convs through Winograd, "
-                       f"{counts['row_depthwise']} row-depthwise convs through the transposed gradient")
         return model
+
+    def _resolve_auto_settings(self, model):
+        """``optimizer: auto`` and ``conv_kernel: auto`` become what they chose, so that args.yaml, the
+        checkpoints and a resumed run hold the concrete settings; both are printed."""
+        chosen, reason = auto_recipe(self.cfg, self.given, len(self.train_loader.dataset), len(self.names))
+        self.cfg.update(chosen)
+        names = candidate_sets(model, self.cfg["conv_kernel"], self.device.type)
+        medians = {}
+        if len(names) > 1 and self.dist.is_main:
+            batch = self.train_loader.collate_fn(
+                [self.train_loader.dataset[i] for i in range(min(self.batch, len(self.train_loader.dataset)))])
+            images = batch["images"].to(self.device).float() / 255.0
+            best, medians = choose_kernels(model, images, batch["targets"].to(self.device), self.loss_fn, names)
+            names = [best]
+        self.cfg["conv_kernel"] = ddp.broadcast_object(names[0], self.dist)
+        counts = apply_kernels(model, self.cfg["conv_kernel"])
+        if self.dist.is_main:
+            if reason:
+                tqdm.write(f"optimizer auto: {reason}")
+            tqdm.write(describe(self.cfg["conv_kernel"], medians, counts))
 
     def _open_run_folder(self, resumed):
         """Rank 0 picks the folder (a resumed run keeps its own) and tells the others."""
@@ -126,13 +131,17 @@ class Trainer:
         cfg, world = self.cfg, self.dist.world_size
         self.batch = max(cfg["batch"] // world, 1)
         workers = min(cfg["workers"], max((os.cpu_count() or 1) // world, 1))
-        common = dict(hyp=cfg, workers=workers, seed=cfg["seed"], cache_dir=cfg["cache_dir"])
+        common = dict(hyp=cfg, workers=workers, seed=cfg["seed"], cache_dir=cfg["cache_dir"], cache=cfg["cache"])
         self.train_loader = build_dataloader(data["train"], self.names, cfg["imgsz"], self.batch, augment=True,
                                              shuffle=True, rank=self.dist.rank, world_size=world, **common)
         self.val_loader = None
         if self.dist.is_main:  # only rank 0 validates
             self.val_loader = build_dataloader(data["val"], self.names, cfg["imgsz"], self.batch * 2,
                                                augment=False, shuffle=False, **common)
+            cached = [f"{len(loader.dataset)} {split}" for split, loader in (("train", self.train_loader),
+                      ("val", self.val_loader)) if loader.dataset.images is not None]
+            if cached:
+                tqdm.write(f"cache {cfg['cache']}: decoded images held in RAM ({', '.join(cached)})")
 
     def _build_optimization(self, model):
         cfg = self.cfg
@@ -252,11 +261,12 @@ class Trainer:
         if self.dist.is_main:
             final = epoch + 1 == self.cfg["epochs"]
             self.final_records = [] if final else None  # the final pass also feeds the report's plots
+            t = time.time()
             metrics = self.validate(self.final_records) if (self.cfg["val"] or final) else None
             fit = fitness(metrics) if metrics is not None else 0.0
             is_best = metrics is not None and is_new_best(fit, self.best_fitness)
             self.best_fitness = max(self.best_fitness, fit) if metrics is not None else self.best_fitness
-            row = {"epoch": epoch + 1, "epoch_time_s": seconds, "fitness": fit}
+            row = {"epoch": epoch + 1, "epoch_time_s": seconds, "val_time_s": time.time() - t, "fitness": fit}
             row.update({f"train/{n}_loss": float(v) for n, v in zip(LOSS_NAMES, losses)})
             row["train/total_loss"] = float(losses.sum())
             row.update({f"lr/pg{j}": lr for j, lr in enumerate(lrs)})

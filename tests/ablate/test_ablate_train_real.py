@@ -16,7 +16,7 @@ from gnv2.ablate.profiles import ProfileCache
 from gnv2.ablate.runner import train_with_gnv2
 from gnv2.ablate.state import read_attempts, read_row
 
-TRAIN = "{{epochs: {}, imgsz: 64, batch: 8, workers: 0, plots: false}}"
+TRAIN = "{{epochs: {}, imgsz: 64, batch: 8, workers: 0, plots: false, conv_kernel: direct}}"  # runs compare to the bit
 GRID = f"""name: tiny
 title: Two tiny rows
 baseline: v8n

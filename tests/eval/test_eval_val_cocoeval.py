@@ -1,10 +1,13 @@
-"""`gnv2 val --max-det 100 --save-json` agrees with pycocotools' COCOeval on the files it wrote."""
+"""COCOeval agrees with our val path: on real photos through `evaluate` (predictions made from the ground
+truth, so they exist), and `gnv2 val --max-det 100 --save-json` on a trained model and its ONNX export."""
 
 import json
 
 import pytest
+import torch
 
 from gnv2.cli import main as gnv2_main
+from gnv2.utils.defaults import load_defaults
 
 pycocotools = pytest.importorskip("pycocotools")
 from pycocotools.coco import COCO  # noqa: E402
@@ -28,23 +31,65 @@ def val_json(weights, data, out_dir, capsys, *extra):
     return json.loads(capsys.readouterr().out.strip().splitlines()[-1])
 
 
-@pytest.fixture(scope="module")
-def coco_model(coco256, tmp_path_factory):
-    """yolov8n trained briefly on the real coco256 images, so its predictions are real (if poor)."""
-    from gnv2.train import train
+class GroundTruthEcho:
+    """Stands in for a detector on real images: for the batch being scored it emits every object's box,
+    jittered, with a random score (some under another class, some twice), plus random false positives, in
+    the head's raw (B, 4 + nc, A) layout, so the whole val path (letterbox, NMS at conf/iou/max_det,
+    mapping back to original pixels, COCO json) runs on predictions that exist by construction."""
 
-    run = train("yolov8n", coco256 / "data.yaml", imgsz=128, epochs=4, batch=8, workers=1, optimizer="AdamW",
-                lr0=0.004, momentum=0.9, nbs=8, warmup_epochs=0, warmup_bias_lr=0.0, mosaic=0.0, close_mosaic=0,
-                val=False, plots=False, out=tmp_path_factory.mktemp("coco_runs"), name="coco")
-    return run / "weights" / "best.pt"
+    def __init__(self, nc, seed=0):
+        self.nc, self.rng, self.targets = nc, torch.Generator().manual_seed(seed), None
+
+    def feed(self, loader):
+        for batch in loader:
+            self.targets = batch["targets"]
+            yield batch
+
+    def __call__(self, images):
+        b, _, h, w = images.shape
+        rows = [self._image(self.targets[self.targets[:, 0] == i], w, h) for i in range(b)]
+        out = torch.zeros(b, 4 + self.nc, max(len(r) for r in rows))
+        for i, r in enumerate(rows):
+            out[i, :, : len(r)] = r.T
+        return out
+
+    def _image(self, rows, w, h):
+        g, n = self.rng, len(rows)
+        boxes = rows[:, 2:6].repeat(2, 1)  # every object twice: NMS must suppress the copy
+        size = (boxes[:, 2:] - boxes[:, :2]).repeat(1, 2)
+        boxes = boxes + torch.randn(boxes.shape, generator=g) * 0.08 * size
+        classes = rows[:, 1].long().repeat(2)
+        wrong = torch.rand(2 * n, generator=g) < 0.15
+        classes[wrong] = torch.randint(0, self.nc, (int(wrong.sum()),), generator=g)
+        extra = 8  # false positives anywhere in the frame
+        xy = torch.rand(extra, 2, generator=g) * torch.tensor([w, h])
+        wh = torch.rand(extra, 2, generator=g) * torch.tensor([w, h]) * 0.4 + 4
+        boxes = torch.cat([boxes, torch.cat([xy, (xy + wh).clamp(max=torch.tensor([w, h]))], 1)])
+        classes = torch.cat([classes, torch.randint(0, self.nc, (extra,), generator=g)])
+        scores = torch.zeros(len(boxes), self.nc)
+        scores[torch.arange(len(boxes)), classes] = torch.rand(len(boxes), generator=g) * 0.95 + 0.01
+        xywh = torch.cat([(boxes[:, :2] + boxes[:, 2:]) / 2, boxes[:, 2:] - boxes[:, :2]], 1)
+        return torch.cat([xywh, scores], 1)
 
 
-def test_real_images_match_cocoeval(coco256, coco_model, tmp_path, capsys):
-    ours = val_json(coco_model, coco256 / "data.yaml", tmp_path, capsys, "--imgsz", "128")
+def test_real_images_match_cocoeval(coco256, tmp_path):
+    """The val path on the 128 real val2017 photos: our mAP equals COCOeval's on the json it wrote."""
+    from gnv2.datasets import build_dataloader, load_data_config
+    from gnv2.eval.validate import evaluate
+
+    cfg = load_data_config(coco256 / "data.yaml")
+    names = list(cfg["names"])
+    loader = build_dataloader(cfg["val"], names, 320, 16, augment=False, hyp=load_defaults(), workers=0)
+    echo = GroundTruthEcho(len(names), seed=256)
+    ours = evaluate(echo, echo.feed(loader), names, conf=0.001, iou=0.7, max_det=100, progress=False,
+                    save_json_dir=tmp_path)
+    predictions = json.loads((tmp_path / "predictions.json").read_text())
+    assert len(predictions) > 1000  # exist by construction: checked before they are scored
     ap, ap50, n_dets = coco_ap(tmp_path)
-    assert n_dets > 1000  # up to 100 real detections on each of the 128 images
-    assert abs(ours["mAP50-95"] - ap) <= 0.002
-    assert abs(ours["mAP50"] - ap50) <= 0.002
+    print(f"ours {ours.map:.4f}/{ours.map50:.4f}, COCOeval {ap:.4f}/{ap50:.4f}, {n_dets} detections")
+    assert n_dets == len(predictions) and 0.1 < ap < 0.95
+    assert abs(ours.map - ap) <= 0.002
+    assert abs(ours.map50 - ap50) <= 0.002
     gt = json.loads((tmp_path / "ground_truth.json").read_text())
     assert len(gt["images"]) == 128 and len(gt["annotations"]) > 500
 

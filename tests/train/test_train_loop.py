@@ -30,7 +30,9 @@ def test_same_seed_same_first_epoch_losses_and_run_folder(tiny_data, tmp_path):
     assert losses(a) != losses(c)
     assert len(losses(a)) == 1 and all(v > 0 for v in losses(a)[0])
     args = yaml.safe_load((a / "args.yaml").read_text())
-    assert args["seed"] == 3 and args["imgsz"] == 64 and args["lr0"] == 0.01 and args["model"] == "yolov8n"
+    assert args["seed"] == 3 and args["imgsz"] == 64 and args["model"] == "yolov8n"
+    # optimizer auto resolved for this 1-epoch run (lr0 fitted to 2 classes; TINY's own nbs kept)
+    assert (args["optimizer"], args["lr0"], args["momentum"], args["nbs"]) == ("AdamW", 0.001667, 0.9, 4)
     for name in ("last.pt", "best.pt"):
         ck = read_checkpoint(a / "weights" / name)
         assert ck["finished"] and ck["epoch"] == 1 and "optimizer" not in ck
@@ -85,43 +87,3 @@ def test_bad_hyper_parameters_are_config_errors(tiny_data, tmp_path):
         train("yolov8n", tiny_data, epochs="two", out=tmp_path)
 
 
-@pytest.mark.skipif(not trainer_module.winograd_available(), reason="this torch build has no NNPACK")
-def test_winograd_kernel_trains_deterministically_and_like_the_direct_kernel(tiny_data, tmp_path):
-    a = train("yolov8n", tiny_data, out=tmp_path, name="a", seed=3, conv_kernel="winograd", **TINY)
-    b = train("yolov8n", tiny_data, out=tmp_path, name="b", seed=3, conv_kernel="winograd", **TINY)
-    d = train("yolov8n", tiny_data, out=tmp_path, name="d", seed=3, conv_kernel="direct", **TINY)
-    assert losses(a) == losses(b)
-    assert losses(a)[0] == pytest.approx(losses(d)[0], rel=1e-2)  # Winograd rounding only
-    assert yaml.safe_load((a / "args.yaml").read_text())["conv_kernel"] == "winograd"
-
-
-def test_conv_kernel_policy(monkeypatch):
-    monkeypatch.delenv("OMP_WAIT_POLICY", raising=False)
-    monkeypatch.setenv("GOMP_SPINCOUNT", "10000")
-    available = trainer_module.winograd_available()
-    choose = trainer_module.fast_kernels_for
-    assert choose("auto", "cpu") == {"winograd": available, "row_depthwise": True}
-    assert choose("direct", "cpu") == {"winograd": False, "row_depthwise": False}
-    assert choose("winograd", "cuda") == {"winograd": False, "row_depthwise": False}
-    monkeypatch.delenv("GOMP_SPINCOUNT")
-    assert choose("auto", "cpu") == {"winograd": False, "row_depthwise": True}  # OpenMP would spin: Winograd slower
-    with pytest.raises(ConfigError, match="conv_kernel"):
-        train("yolov8n", "unused.yaml", conv_kernel="fft")
-
-
-@pytest.mark.skipif(not trainer_module.winograd_available(), reason="this torch build has no NNPACK")
-def test_train_cli_turns_winograd_on_and_says_so(tiny_data, tmp_path):
-    """`gnv2 train` sets a short OpenMP spin before torch loads, so `auto` picks Winograd, and it says so."""
-    import os
-    import subprocess
-    import sys
-
-    env = {k: v for k, v in os.environ.items() if k not in ("GOMP_SPINCOUNT", "OMP_WAIT_POLICY")}
-    flags = [f"--{'' if v is True else 'no-' if v is False else ''}{k.replace('_', '-')}"
-             + ("" if isinstance(v, bool) else f"={v}") for k, v in TINY.items()]
-    out = subprocess.run([sys.executable, "-m", "gnv2", "train", "--model", "yolov8n", "--data", str(tiny_data),
-                          "--out", str(tmp_path), *flags], env=env, capture_output=True, text=True, timeout=600)
-    assert out.returncode == 0, out.stderr[-2000:]
-    assert "conv_kernel auto: " in out.stderr + out.stdout
-    line = next(x for x in (out.stderr + out.stdout).splitlines() if x.startswith("conv_kernel auto: "))
-    assert int(line.split(": ")[1].split()[0]) > 0  # some convs run through Winograd

@@ -7,8 +7,8 @@ import torch
 import torch.nn as nn
 
 from gnv2.train.ema import ModelEMA
-from gnv2.train.optim import (accumulation_steps, apply_warmup, build_optimizer, build_scheduler, lr_lambda,
-                              param_groups, scaled_weight_decay, warmup_iters)
+from gnv2.train.optim import (accumulation_steps, apply_warmup, auto_recipe, build_optimizer, build_scheduler,
+                              lr_lambda, nominal_steps, param_groups, scaled_weight_decay, warmup_iters)
 from gnv2.utils.errors import ConfigError
 
 
@@ -54,8 +54,8 @@ def test_warmup_ramps_bias_lr_down_and_momentum_up():
     opt = build_optimizer(net, "SGD", lr=0.01, momentum=0.937)
     build_scheduler(opt, epochs=10, lrf=0.01)
     lf = lr_lambda(10, 0.01)
-    n = warmup_iters(3, 20)
-    assert n == 100 and warmup_iters(3, 50) == 150 and warmup_iters(0, 50) == -1
+    n = warmup_iters(3, 20, 100, epochs=10)
+    assert n == 100 and warmup_iters(3, 50, 100, epochs=10) == 150 and warmup_iters(0, 50, 100, epochs=10) == -1
     acc = apply_warmup(opt, 0, n, 0, lf, hyp, batch=16)
     assert acc == 1
     assert [g["lr"] for g in opt.param_groups] == [pytest.approx(0.1), 0.0, 0.0]
@@ -86,3 +86,25 @@ def test_ema_ramp_and_update_rule():
     ema.updates = 20000
     assert ema.current_decay() == pytest.approx(0.9999 * (1 - math.exp(-10)))
     assert not any(p.requires_grad for p in ema.ema.parameters())
+
+
+def test_warmup_never_reaches_into_the_final_epoch():
+    assert warmup_iters(3, 8, 0, epochs=30) == 24  # 3 epochs of 8 batches
+    assert warmup_iters(3, 8, 100, epochs=30) == 100  # the minimum, when the run is long enough
+    assert warmup_iters(3, 8, 100, epochs=4) == 24  # the minimum would eat the run: stop before the last epoch
+    assert warmup_iters(3, 8, 0, epochs=2) == 8 and warmup_iters(3, 8, 0, epochs=1) == -1
+
+
+def test_optimizer_auto_picks_by_run_length_and_keeps_what_the_user_set():
+    from gnv2.train.config import resolve_config
+
+    cfg = resolve_config(epochs=30, batch=16)
+    assert nominal_steps(128, 16, 64, 30) == 60
+    chosen, reason = auto_recipe(cfg, set(), n_images=128, nc=1)
+    assert chosen == {"optimizer": "AdamW", "lr0": 0.002, "momentum": 0.9, "warmup_bias_lr": 0.0, "nbs": 16}
+    assert "60 nominal steps < short_run_steps 10000" in reason
+    chosen, _ = auto_recipe(cfg, {"lr0", "nbs"}, n_images=128, nc=2)  # the user's lr0 and nbs stay
+    assert chosen == {"optimizer": "AdamW", "momentum": 0.9, "warmup_bias_lr": 0.0}
+    long_run, reason = auto_recipe(cfg, set(), n_images=118_287, nc=80)  # COCO for 30 epochs: 55470 steps
+    assert long_run == {"optimizer": "SGD"} and "55470 nominal steps >= short_run_steps" in reason
+    assert auto_recipe(resolve_config(optimizer="SGD"), set(), 128, 1) == ({}, None)

@@ -47,15 +47,15 @@ def every_checkpoint_loads(weights: Path):
 
 
 def results(run):
-    """results.csv rows without the one column that may differ between two runs (wall time)."""
+    """results.csv rows without the columns that may differ between two runs (wall times)."""
     with open(run / "results.csv") as f:
-        return [{k: v for k, v in r.items() if k != "epoch_time_s"} for r in csv.DictReader(f)]
+        return [{k: v for k, v in r.items() if k not in ("epoch_time_s", "val_time_s")} for r in csv.DictReader(f)]
 
 
 def test_sigkill_mid_epoch_then_resume_ends_like_an_uninterrupted_run(tiny_data, tmp_path):
     args = ["--data", str(tiny_data), "--model", "yolov8n", "--epochs", str(EPOCHS), "--imgsz", "64",
             "--batch", "4", "--workers", "0", "--warmup-epochs", "0", "--close-mosaic", "1", "--no-plots",
-            "--save-period-iters", "1", "--out", str(tmp_path)]
+            "--save-period-iters", "1", "--conv-kernel", "direct", "--out", str(tmp_path)]
     straight_log = open(tmp_path / "straight.log", "w")
     straight = gnv2_train(*args, "--name", "straight", log=straight_log)  # the same command, never interrupted
     proc = gnv2_train(*args, "--name", "run")

@@ -19,12 +19,16 @@ cache_dir: null        # optional dataloader cache folder
 sync_bn: false         # convert BatchNorm to SyncBatchNorm under DDP
 amp: true              # mixed precision (CUDA only)
 channels_last: true    # channels_last memory format (CUDA only)
-conv_kernel: auto      # CPU training convs: direct (oneDNN only); winograd (3x3 stride-1 through NNPACK, plus
-                       # the fast 1xk depthwise gradient); auto = that fast gradient, and Winograd when NNPACK
-                       # is built in and OpenMP spins briefly (gnv2 train sets that up)
+cache: auto            # decoded training/val images in RAM: auto = when they take <= 1/4 of available memory; ram; none
+conv_kernel: auto      # CPU training convs: direct (oneDNN); row-depthwise (1xk depthwise weight gradient through the
+                       # transposed problem); winograd (that, plus 3x3 stride-1 convs through NNPACK); auto = time a
+                       # few real steps of each on this machine, model and batch at start and keep the fastest
 
 # --- optimisation ---
-optimizer: SGD         # SGD (momentum, Nesterov) or AdamW
+optimizer: auto        # SGD (momentum, Nesterov), AdamW, or auto: by the run's length (nominal steps =
+                       # ceil(images / max(batch, nbs)) x epochs): SGD for long runs; for short ones AdamW at
+                       # lr0 0.002*5/(4+nc), momentum 0.9, warmup_bias_lr 0, nbs = batch (keys you set are kept)
+short_run_steps: 10000 # optimizer auto: fewer nominal steps than this is a short run
 lr0: 0.01              # initial learning rate
 lrf: 0.01              # final learning rate = lr0 * lrf
 cos_lr: false          # cosine instead of linear decay
@@ -32,7 +36,7 @@ momentum: 0.937        # SGD momentum / AdamW beta1
 weight_decay: 0.0005   # on conv/linear weights only, scaled by batch*accumulate/nbs
 nbs: 64                # nominal batch size: gradients accumulate to it
 warmup_epochs: 3.0     # warm-up length in epochs ...
-warmup_min_iters: 100  # ... but at least this many iterations when warmup_epochs > 0
+warmup_min_iters: 0    # ... but at least this many iterations; never into the final epoch
 warmup_momentum: 0.8   # momentum at the start of warm-up
 warmup_bias_lr: 0.1    # bias learning rate at the start of warm-up
 grad_clip: 10.0        # max gradient norm
