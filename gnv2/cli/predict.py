@@ -10,15 +10,16 @@ def add_arguments(p):
     p.add_argument("--iou", type=float, default=0.7, help="NMS IoU threshold (default 0.7)")
     p.add_argument("--max-det", type=int, default=300, help="detections kept per image (default 300)")
     p.add_argument("--threads", type=int, default=None, help="CPU threads (default: all cores)")
+    p.add_argument("--features", choices=["orb"], default=None,
+                   help="draw ORB keypoints kept (green) and dropped (red) by the person/cow mask; counts in the JSON")
+    p.add_argument("--nfeatures", type=int, default=1000, help="ORB keypoints per frame with --features (default 1000)")
 
 
 def run(args):
-    from gnv2.runtime.detector import Detector
-    from gnv2.runtime.predict import predict_source
+    from gnv2.runtime.predict import predict
 
-    detector = Detector(args.weights, conf=args.conf, iou=args.iou, max_det=args.max_det, threads=args.threads,
-                        imgsz=args.imgsz)
-    records = predict_source(detector, args.source, args.out)
+    records = predict(args.weights, args.source, args.out, conf=args.conf, iou=args.iou, max_det=args.max_det,
+                      threads=args.threads, imgsz=args.imgsz, features=args.features, nfeatures=args.nfeatures)
     n = sum(len(r["detections"]) for r in records)
     print(f"{len(records)} image(s), {n} detection(s) -> {args.out}")
     return 0
