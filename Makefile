@@ -5,7 +5,7 @@ BIN    := $(VENV)/bin
 STAMP  := $(VENV)/.installed
 comma  := ,
 
-.PHONY: demo test venv clean slam-example
+.PHONY: demo test venv clean slam-example readme-figure
 
 $(STAMP): pyproject.toml
 	$(PYTHON) -m venv $(VENV)
@@ -48,6 +48,16 @@ slam-example: $(STAMP)
 	  --mask $(SLAM_BUILD)/mask.png --draw $(SLAM_BUILD)/drawn.jpg
 	@echo "slam-example: boxes and kept/dropped keypoints above; $(SLAM_BUILD)/drawn.jpg shows them, $(SLAM_BUILD)/mask.png is the mask"
 	@$(if $(SLAM_ZOO),echo "slam-example: random-weight zoo GNV2 (its classes are named class0..79; COCO's person and cow are 0 and 19); run make demo first or pass SLAM_WEIGHTS=best.pt for real detections")
+
+# The README's trade-off figure: the demo report's tradeoff.png (run `make demo` first).
+DEMO_REPORT ?= demo/table6
+
+readme-figure:
+	@test -s $(DEMO_REPORT)/tradeoff.png || { echo "readme-figure: no $(DEMO_REPORT)/tradeoff.png;" \
+	  "run make demo first (or pass DEMO_REPORT=the demo's --out folder)"; exit 1; }
+	mkdir -p docs/img
+	cp $(DEMO_REPORT)/tradeoff.png docs/img/tradeoff.png
+	@echo "readme-figure: docs/img/tradeoff.png <- $(DEMO_REPORT)/tradeoff.png (commit it with the README)"
 
 clean:
 	rm -rf $(VENV) build *.egg-info

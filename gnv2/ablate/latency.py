@@ -11,6 +11,7 @@ and any change re-times every row, never a mix of processes.
 """
 
 import json
+import time
 from pathlib import Path
 
 from gnv2.ablate.report import collect
@@ -87,9 +88,12 @@ def measure_latency(folders, out, int8=False, rounds=20, warmup=3, threads=None,
         if models:
             log(f"latency: exporting {len(models)} row(s) to {', '.join(formats)}, then {rounds} interleaved "
                 f"rounds on {setup['threads']} thread(s)")
+        t0 = time.time()
         for run_id, timed in onnx_latency(models, formats, threads=setup["threads"], runs=rounds,
                                           warmup=warmup).items():
             rows[run_id].update(timed)
+        if models:
+            log(f"latency: {len(models)} row(s) timed in {time.time() - t0:.0f} s (--no-latency skips this)")
         result = {"setup": setup, "formats": formats, "rows": rows}
     for run_id, row in result["rows"].items():
         if "error" in row:

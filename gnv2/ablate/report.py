@@ -181,7 +181,9 @@ def format_table(table, recs, seeds, latency=None) -> str:
         facts += [f"epochs {_unique(r['epochs'] for r in mine)}",
                   f"{seeds} seed{'s' if seeds > 1 else ''}" + (" (mean ± std)" if seeds > 1 else "")]
     else:
-        facts.append("complexity only (not trained)")
+        failed = sum(r["status"] == "failed" for r in mine)  # not "complexity only" when training was meant
+        facts.append(f"not trained: {failed} of {len(mine)} runs failed (their errors are in the status column)"
+                     if failed else "complexity only (not trained)")
     rows = [((e["label"] if e["label"] == e["model"] else f"{e['label']} ({_display_model(e['model'])})")
              + (" *(baseline)*" if e["baseline"] else ""), e["values"], e["baseline"]) for e in entries]
     lines = [f"## {title}", "", " · ".join(facts), ""]

@@ -106,7 +106,8 @@ def test_cli_profile_all_prints_the_four_tables(capsys, monkeypatch):
                 "layers": 1}
 
     monkeypatch.setattr("gnv2.models.profile.profile_model", stub)
-    assert cli.run(argparse.Namespace(model=None, all=True, nc=2, imgsz=640, json=False)) == 0
+    assert cli.run(argparse.Namespace(model=None, all=True, nc=2, imgsz=640, json=False, no_latency=True,
+                                     latency_rounds=20, int8=False)) == 0
     out = capsys.readouterr().out
     assert "not in this zoo" not in out
     sections = out.split("### ")[1:]
