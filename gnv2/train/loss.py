@@ -121,12 +121,23 @@ class DualAssignmentLoss(nn.Module):
     """YOLOv10 consistent dual assignment: one-to-many (top-k 10) + one-to-one (top-k 1) branches.
 
     The one-to-one branch learns to put a single high score on each object, so its output needs no NMS.
+    With ``o2o_anneal`` > 0 its assigner starts at the one-to-many top-k and falls to 1 over that fraction
+    of the epochs (``set_epoch``): on a short run a top-1 target from the first step gives the branch too
+    few positives to learn from, and it ends emitting duplicates (see the README's YOLOv10 note).
     """
 
-    def __init__(self, nc, stride, reg_max=16, *, topk, **kw):
+    def __init__(self, nc, stride, reg_max=16, *, topk, o2o_anneal=0.0, **kw):
         super().__init__()
         self.one2many = DetectionLoss(nc, stride, reg_max, topk=topk, **kw)
         self.one2one = DetectionLoss(nc, stride, reg_max, topk=1, **kw)
+        self.topk, self.o2o_anneal = topk, float(o2o_anneal)
+
+    def set_epoch(self, epoch: int, epochs: int) -> int:
+        """The one-to-one top-k for ``epoch``: ``topk`` at epoch 0 down to 1 by ``o2o_anneal * epochs``."""
+        span = self.o2o_anneal * epochs
+        k = 1 if span <= 0 else max(1, round(self.topk - (self.topk - 1) * min(1.0, epoch / span)))
+        self.one2one.topk = k
+        return k
 
     def forward(self, preds, targets):
         total_many, parts_many = self.one2many(preds["one2many"], targets)
@@ -143,5 +154,7 @@ def loss_settings(hyp: dict) -> dict:
 def build_loss(model, hyp: dict) -> nn.Module:
     """The loss that matches ``model``'s head: dual assignment for end-to-end (YOLOv10) heads."""
     head = model.head
-    cls = DualAssignmentLoss if getattr(model, "end2end", False) else DetectionLoss
-    return cls(head.nc, head.stride, head.reg_max, **loss_settings(hyp))
+    if getattr(model, "end2end", False):
+        return DualAssignmentLoss(head.nc, head.stride, head.reg_max, o2o_anneal=hyp.get("o2o_anneal", 0.0),
+                                  **loss_settings(hyp))
+    return DetectionLoss(head.nc, head.stride, head.reg_max, **loss_settings(hyp))

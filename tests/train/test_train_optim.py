@@ -101,10 +101,26 @@ def test_optimizer_auto_picks_by_run_length_and_keeps_what_the_user_set():
     cfg = resolve_config(epochs=30, batch=16)
     assert nominal_steps(128, 16, 64, 30) == 60
     chosen, reason = auto_recipe(cfg, set(), n_images=128, nc=1)
-    assert chosen == {"optimizer": "AdamW", "lr0": 0.002, "momentum": 0.9, "warmup_bias_lr": 0.0, "nbs": 16}
+    assert chosen == {"optimizer": "AdamW", "lr0": 0.002, "momentum": 0.9, "warmup_bias_lr": 0.0, "nbs": 16,
+                      "close_mosaic": 10, "o2o_anneal": 0.5}
     assert "60 nominal steps < short_run_steps 10000" in reason
-    chosen, _ = auto_recipe(cfg, {"lr0", "nbs"}, n_images=128, nc=2)  # the user's lr0 and nbs stay
-    assert chosen == {"optimizer": "AdamW", "momentum": 0.9, "warmup_bias_lr": 0.0}
+    chosen, _ = auto_recipe(resolve_config(epochs=6, batch=16), {"lr0", "nbs"}, n_images=128, nc=2)
+    assert chosen == {"optimizer": "AdamW", "momentum": 0.9, "warmup_bias_lr": 0.0, "close_mosaic": 3,
+                      "o2o_anneal": 0.5}  # the user's lr0 and nbs stay; mosaic for the first half at least
     long_run, reason = auto_recipe(cfg, set(), n_images=118_287, nc=80)  # COCO for 30 epochs: 55470 steps
     assert long_run == {"optimizer": "SGD"} and "55470 nominal steps >= short_run_steps" in reason
     assert auto_recipe(resolve_config(optimizer="SGD"), set(), 128, 1) == ({}, None)
+
+
+def test_yolov10_one_to_one_top_k_anneals_from_the_one_to_many_k_to_one():
+    from gnv2.models import build_model
+    from gnv2.train.config import resolve_config
+    from gnv2.train.loss import build_loss
+
+    model = build_model("yolov10n", nc=2)
+    loss = build_loss(model, resolve_config(o2o_anneal=0.5))
+    ks = [loss.set_epoch(e, 20) for e in range(20)]
+    assert ks[0] == 10 and ks[5] == 6 and ks[9] == 2 and all(k == 1 for k in ks[10:])
+    assert ks == sorted(ks, reverse=True) and loss.one2one.topk == 1 and loss.one2many.topk == 10
+    fixed = build_loss(model, resolve_config())  # the reference's schedule: top-1 from the start
+    assert [fixed.set_epoch(e, 20) for e in (0, 19)] == [1, 1]
