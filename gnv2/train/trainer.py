@@ -189,6 +189,8 @@ class Trainer:
         if epoch >= self.cfg["epochs"] - self.cfg["close_mosaic"]:
             dataset.close_mosaic()
         dataset.set_epoch(epoch, skip=skip_batches * self.batch)
+        if hasattr(self.loss_fn, "set_epoch"):  # YOLOv10's one-to-one top-k schedule (o2o_anneal)
+            self.loss_fn.set_epoch(epoch, self.cfg["epochs"])
 
     def train_epoch(self, epoch):
         self.model.train()
