@@ -19,7 +19,7 @@ COMMANDS = {
     "val": ("val", "evaluate weights (.pt or .onnx) on a dataset split"),
     "ablate": ("ablate", "run an ablation grid and write its report"),
     "export": ("export", "export weights to ONNX / FP16 / INT8 / TensorRT"),
-    "predict": ("predict", "run a detector on images or a video"),
+    "predict": ("predict", "run a detector on images, a video, a camera or a stream"),
     "bench": ("bench", "latency of models and formats, side by side"),
 }
 

@@ -5,6 +5,7 @@ frame of any size to ``Detections`` in that frame's pixels (``preprocess``, the 
 parity check shares, then NMS unless the graph ends in it). ``dynamic_mask`` and ``filter_keypoints`` turn
 detections into what a tracker needs, regions whose features belong to moving animals and people; both
 use the same integer rectangles, so a keypoint is dropped exactly when its pixel is set in the mask.
+``Detector.stream`` does both for every frame of a file, folder, camera, URL or pipeline (``sources``).
 """
 
 from dataclasses import dataclass, field
@@ -17,6 +18,7 @@ from gnv2.augment.geometry import letterbox
 from gnv2.runtime.backends import resolve_imgsz
 from gnv2.runtime.loader import open_backend
 from gnv2.runtime.nms import postprocess, split_by_image
+from gnv2.runtime.sources import FrameReader
 from gnv2.utils.boxes import scale_boxes
 from gnv2.utils.checks import check_count, check_fraction
 from gnv2.utils.errors import UserError
@@ -59,6 +61,19 @@ class Detections:
                    list(names))
 
 
+@dataclass
+class StreamResult:
+    """One frame of ``Detector.stream``: its index and name, the BGR frame, its detections, the dynamic
+    mask (uint8 HxW, 255 = reject features there) and when it was read (``time.time()``)."""
+
+    index: int
+    name: str
+    frame: np.ndarray
+    detections: Detections
+    mask: np.ndarray
+    time: float
+
+
 class Detector:
     """Load once, call per frame: ``det = Detector("gnv2.onnx"); dets = det(frame_bgr)``.
 
@@ -90,6 +105,25 @@ class Detector:
             det = scale_boxes(np.asarray(det, np.float32), rp, frame.shape[:2])
             out.append(Detections.from_array(det, self.names))
         return out
+
+    def stream(self, source, classes=DYNAMIC_CLASSES, dilate=8, max_frames=None, reconnect=5, backoff=0.5,
+               timeout=10.0):
+        """A ``StreamResult`` per frame of ``source`` (anything ``--source`` takes, or a FrameReader), as
+        frames come: ``for r in det.stream(0): slam.track(r.frame, r.mask)``.
+
+        A live source that stops is reopened up to ``reconnect`` times (sources.FrameReader); one that
+        never opens raises a UserError on the first ``next``. Mask classes the model lacks are ignored
+        (a model with none of the default ones gives empty masks); naming only unknown ones is an error.
+        """
+        classes = (classes,) if isinstance(classes, (str, int)) else tuple(classes)
+        known = tuple(c for c in classes if not isinstance(c, str) or c in self.names)
+        if not known and classes != DYNAMIC_CLASSES:
+            class_filter(Detections.from_array(np.zeros((0, 6)), self.names), classes)  # raises, naming them
+        reader = source if isinstance(source, FrameReader) else FrameReader(source, reconnect, backoff, timeout)
+        with reader:
+            for index, name, frame, seconds in reader.frames(max_frames):
+                dets = self(frame)
+                yield StreamResult(index, name, frame, dets, dynamic_mask(dets, frame.shape, known, dilate), seconds)
 
     def postprocess(self, output, batch):
         if self.in_graph_nms:

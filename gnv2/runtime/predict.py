@@ -1,10 +1,10 @@
-"""What ``gnv2 predict`` does: run a Detector over an image, a folder or a video, save what it saw.
+"""What ``gnv2 predict`` does: run a Detector over an image, a folder, a video or a live source, save what it saw.
 
 Each image gets an annotated copy and a JSON file of its detections (frame pixels); a video gets an
-annotated video and one JSON file with the detections of every frame.
+annotated video and one JSON file with the detections of every frame; a live source (camera, URL,
+GStreamer pipeline: ``sources``) an annotated video and a JSON-lines file, a line per frame as it comes.
 """
 
-import itertools
 import json
 import logging
 from pathlib import Path
@@ -13,15 +13,14 @@ import cv2
 import numpy as np
 from tqdm import tqdm
 
-from gnv2.datasets.config import IMAGE_SUFFIXES, images_in
 from gnv2.datasets.imageio import ImageDecodeError, read_image
 from gnv2.runtime.detector import Detector
 from gnv2.runtime.features import KeypointFilter, draw_keypoints, shade_mask
-from gnv2.utils.checks import check_out_dir
-from gnv2.utils.errors import DataError, UserError
+from gnv2.runtime.sources import FrameReader
+from gnv2.utils.checks import check_count, check_out_dir
+from gnv2.utils.errors import DataError
 from gnv2.utils.fileio import atomic_write_text
 
-VIDEO_SUFFIXES = (".mp4", ".avi", ".mov", ".mkv", ".webm", ".m4v")
 LOG = logging.getLogger("gnv2.runtime")
 
 
@@ -82,74 +81,119 @@ def predict_images(detector, paths, out, skip_unreadable=False, features=None):
     return records
 
 
-def predict_video(detector, path, out, features=None):
-    """Annotated ``<stem>.mp4`` and ``<stem>.json`` (one record per frame) into ``out``."""
-    cap = cv2.VideoCapture(str(path))
-    if not cap.isOpened():
-        raise DataError(f"{path}: not a readable video")
-    fps = cap.get(cv2.CAP_PROP_FPS) or 25.0
-    total = int(cap.get(cv2.CAP_PROP_FRAME_COUNT)) or None
-    writer, records = None, []
+class StreamInterrupted(KeyboardInterrupt):
+    """Ctrl-C during a video or live source: its files were closed with every finished frame in them;
+    ``records`` holds those frames' records (still a KeyboardInterrupt, so an API caller's Ctrl-C stops)."""
+
+    def __init__(self, records):
+        super().__init__(f"interrupted after {len(records)} frame(s)")
+        self.records = records
+
+
+class JsonLines:
+    """A live source's records, one line each, flushed as written: a run stopped at any moment (Ctrl-C,
+    a kill, a power cut) leaves a file whose every line is a finished frame."""
+
+    def __init__(self, path):
+        self.file = open(path, "w")
+
+    def add(self, record):
+        self.file.write(json.dumps(record) + "\n")
+        self.file.flush()
+
+    def close(self):
+        self.file.close()
+
+
+class JsonList:
+    """A video file's records as one JSON list, written atomically when it ends or is interrupted."""
+
+    def __init__(self, path):
+        self.path, self.records = path, []
+
+    def add(self, record):
+        self.records.append(record)
+
+    def close(self):
+        atomic_write_text(self.path, json.dumps(self.records, indent=1) + "\n")
+
+
+def predict_stream(detector, reader, out, features=None, max_frames=None):
+    """Annotated ``<stem>.mp4`` and a record per frame of a video or live source (a FrameReader) into
+    ``out``: a video's as ``<stem>.json`` (a list), a live source's as ``<stem>.jsonl`` (a line per frame).
+
+    Frames are handled as they come; Ctrl-C closes the video and the records (so both stay readable)
+    and raises StreamInterrupted with the records so far.
+    """
+    source = reader.source
+    sink = JsonLines(out / f"{source.stem}.jsonl") if source.live else JsonList(out / f"{source.stem}.json")
+    total = min([n for n in (reader.total, max_frames) if n], default=None)
+    writer, records, interrupted = None, [], False
+    bar = tqdm(desc="predict", unit="frame", total=total, leave=False)
     try:
-        for i in tqdm(range(total) if total else itertools.count(), desc="predict", leave=False):
-            ok, frame = cap.read()
-            if not ok:
-                break
-            dets = detector(frame)
+        for result in detector.stream(reader, max_frames=max_frames):
+            frame, dets = result.frame, result.detections
             split = features(frame, dets) if features else None
             if writer is None:
                 h, w = frame.shape[:2]
-                writer = cv2.VideoWriter(str(out / f"{path.stem}.mp4"), cv2.VideoWriter_fourcc(*"mp4v"), fps, (w, h))
+                writer = cv2.VideoWriter(str(out / f"{source.stem}.mp4"), cv2.VideoWriter_fourcc(*"mp4v"), reader.fps,
+                                         (w, h))
             writer.write(annotate(frame, dets, split))
-            records.append(detections_record(f"{path.name}#{i}", frame.shape, dets, split))
+            record = dict(detections_record(result.name, frame.shape, dets, split), frame=result.index,
+                          time=round(result.time, 3))
+            sink.add(record)
+            records.append(record)
+            bar.update()
+    except KeyboardInterrupt:
+        interrupted = True
     finally:
-        cap.release()
+        bar.close()
         if writer is not None:
             writer.release()
-    atomic_write_text(out / f"{path.stem}.json", json.dumps(records, indent=1) + "\n")
+        sink.close()
+    if interrupted:
+        raise StreamInterrupted(records)
     return records
 
 
-def source_kind(source):
-    """('folder', images) | ('video', [file]) | ('image', [file]) for ``source``, or the UserError that it is none."""
-    source = Path(source)
-    if source.is_dir():
-        paths = images_in(source)
-        if not paths:
-            raise DataError(f"{source}: no images ({', '.join(sorted(IMAGE_SUFFIXES))}) in this folder")
-        return "folder", paths
-    if not source.is_file():
-        raise UserError(f"--source {source}: no such file or folder")
-    if source.suffix.lower() in VIDEO_SUFFIXES:
-        return "video", [source]
-    if source.suffix.lower() in IMAGE_SUFFIXES:
-        return "image", [source]
-    raise UserError(f"--source {source}: not an image ({', '.join(sorted(IMAGE_SUFFIXES))}) or video "
-                    f"({', '.join(VIDEO_SUFFIXES)})")
+def stream_fps(records):
+    """Frames per second between the first and the last record of a stream (None under two frames)."""
+    times = [r["time"] for r in records if "time" in r]
+    span = times[-1] - times[0] if len(times) > 1 else 0.0
+    return (len(times) - 1) / span if span > 0 else None
 
 
-def predict_source(detector, source, out, features=None):
-    """Dispatch on ``source``: an image file, a folder of images, or a video file; ``features`` (a
-    KeypointFilter) adds the kept/dropped keypoints to each picture and record.
+def predict_source(detector, source, out, features=None, max_frames=None, reconnect=5):
+    """Dispatch on ``source`` (anything sources.classify_source takes, or a FrameReader): images and
+    folders per image, videos and live sources per frame; ``features`` (a KeypointFilter) adds the
+    kept/dropped keypoints to each picture and record; ``max_frames`` stops after that many frames.
 
-    The source and ``out`` are checked before anything is written, so a refused call leaves no folder.
+    The source (a live one is opened here) and ``out`` are checked before anything is written, so a
+    refused call leaves no folder.
     """
-    kind, paths = source_kind(source)
+    reader = source if isinstance(source, FrameReader) else FrameReader(source, reconnect=reconnect)
+    max_frames = None if max_frames is None else check_count(max_frames, "max_frames", 1)
     out = check_out_dir(out)
-    if kind == "video":
+    if reader.source.kind in ("image", "folder"):
+        paths = list(reader.source.paths[:max_frames])
+        return predict_images(detector, paths, out, skip_unreadable=reader.source.kind == "folder", features=features)
+    with reader:
         out.mkdir(parents=True, exist_ok=True)
-        return predict_video(detector, paths[0], out, features)
-    return predict_images(detector, paths, out, skip_unreadable=kind == "folder", features=features)
+        return predict_stream(detector, reader, out, features, max_frames)
 
 
 def predict(weights, source, out="runs/predict", conf=0.25, iou=0.7, max_det=300, threads=None, imgsz=None,
-            features=None, nfeatures=1000):
+            features=None, nfeatures=1000, max_frames=None, reconnect=5):
     """What ``gnv2 predict`` does: check the source and ``out``, load ``weights`` once, run, save; the records.
 
-    ``features="orb"`` splits each frame's ORB keypoints (``nfeatures`` of them) by the dynamic mask.
+    ``features="orb"`` splits each frame's ORB keypoints (``nfeatures`` of them) by the dynamic mask;
+    ``reconnect`` bounds the reopening tries of a live source that drops (0: none). The records are also
+    returned, so a days-long live run grows by one small record a frame: a robot loops ``Detector.stream``.
     """
-    source_kind(source)
+    reader = FrameReader(source, reconnect=reconnect)
+    if max_frames is not None:
+        check_count(max_frames, "max_frames", 1)
     check_out_dir(out)
     detector = Detector(weights, conf=conf, iou=iou, max_det=max_det, threads=threads, imgsz=imgsz)
     splitter = KeypointFilter(detector.names, features, nfeatures) if features else None
-    return predict_source(detector, source, out, splitter)
+    return predict_source(detector, reader, out, splitter, max_frames)

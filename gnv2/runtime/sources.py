@@ -1,0 +1,272 @@
+"""Where frames come from: ``--source`` as people type it, for ``gnv2 predict`` and ``Detector.stream``.
+
+An image, a folder of images, a video file, a camera index (``0``), a stream URL (``rtsp://``,
+``http(s)://`` ...) or a GStreamer pipeline (text with ``!``). All but the first three are *live*: they
+have no end and no frame count, a robot's camera drops when a cable or the Wi-Fi does, and giving up
+on the first failed read would end a mission. So a live source that stops delivering is reported in
+one line and reopened, a bounded number of times with doubling waits; a source that never opens is
+a UserError naming it, so a wrong URL or an absent camera is one line, not a traceback or a hang.
+Credentials in a URL (``rtsp://user:pass@cam``) are never printed or used in file names.
+"""
+
+import logging
+import re
+import time
+from dataclasses import dataclass
+from pathlib import Path
+
+import cv2
+
+from gnv2.datasets.config import IMAGE_SUFFIXES, images_in
+from gnv2.datasets.imageio import ImageDecodeError, read_image
+from gnv2.utils.checks import check_count, check_positive
+from gnv2.utils.errors import DataError, UnsupportedError, UserError
+
+VIDEO_SUFFIXES = (".mp4", ".avi", ".mov", ".mkv", ".webm", ".m4v")
+STREAM_SCHEMES = ("rtsp", "rtsps", "rtmp", "http", "https", "udp", "tcp")
+LIVE_KINDS = ("camera", "url", "gstreamer")
+MAX_BACKOFF_S = 8.0
+SCHEME = re.compile(r"^([A-Za-z][A-Za-z0-9+.-]*)://")
+CREDENTIALS = re.compile(r"^([A-Za-z][A-Za-z0-9+.-]*://)[^/@]*@")
+LOG = logging.getLogger("gnv2.runtime")
+
+
+@dataclass(frozen=True)
+class Source:
+    """What ``--source`` names: ``kind`` (image | folder | video | camera | url | gstreamer), the text
+    as given, and the files of an image, folder or video."""
+
+    kind: str
+    given: str
+    paths: tuple = ()
+
+    @property
+    def live(self):
+        return self.kind in LIVE_KINDS
+
+    @property
+    def shown(self):
+        """The source as messages print it: a URL's user:password replaced by ``***``."""
+        return redact(self.given)
+
+    @property
+    def stem(self):
+        """The stem of the output files: a video's own, ``camera0``, or the URL / pipeline made file-safe."""
+        if self.kind in ("image", "video"):
+            return self.paths[0].stem
+        if self.kind == "folder":
+            return Path(self.given).name
+        if self.kind == "camera":
+            return f"camera{int(self.given)}"
+        if self.kind == "gstreamer":
+            return "gstreamer"
+        text = CREDENTIALS.sub(r"\1", self.given).split("?")[0]
+        return re.sub(r"[^A-Za-z0-9._-]+", "_", text).strip("_.")[:80] or "stream"
+
+    def frame_name(self, index, path=None):
+        """The ``image`` field of a frame's record: a folder's file name, else ``<name>#<index>``."""
+        if path is not None:
+            return path.name
+        base = self.paths[0].name if self.kind == "video" else self.stem
+        return f"{base}#{index}"
+
+
+def redact(text):
+    """``text`` with a URL's user:password replaced by ``***``."""
+    return CREDENTIALS.sub(r"\1***@", text)
+
+
+def classify_source(source) -> Source:
+    """The Source ``source`` names, or the UserError that it names none.
+
+    A digit string is a camera index (a file named ``0`` is ``./0``); an existing path wins over the
+    ``!`` of a pipeline; a URL must use one of STREAM_SCHEMES.
+    """
+    text = str(source).strip()
+    match = SCHEME.match(text)
+    if match:
+        if match.group(1).lower() not in STREAM_SCHEMES:
+            raise UserError(f"--source {redact(text)}: unsupported URL scheme "
+                            f"{match.group(1)!r}; use one of {', '.join(s + '://' for s in STREAM_SCHEMES)}")
+        return Source("url", text)
+    if text.isdigit():
+        return Source("camera", text)
+    path = Path(text)
+    if not path.exists() and "!" in text:
+        return Source("gstreamer", text)
+    return file_source(path)
+
+
+def file_source(path: Path) -> Source:
+    if path.is_dir():
+        paths = images_in(path)
+        if not paths:
+            raise DataError(f"{path}: no images ({', '.join(sorted(IMAGE_SUFFIXES))}) in this folder")
+        return Source("folder", str(path), tuple(paths))
+    if not path.is_file():
+        raise UserError(f"--source {path}: no such file or folder (nor a camera index, stream URL or "
+                        "GStreamer pipeline)")
+    if path.suffix.lower() in VIDEO_SUFFIXES:
+        return Source("video", str(path), (path,))
+    if path.suffix.lower() in IMAGE_SUFFIXES:
+        return Source("image", str(path), (path,))
+    raise UserError(f"--source {path}: not an image ({', '.join(sorted(IMAGE_SUFFIXES))}) or video "
+                    f"({', '.join(VIDEO_SUFFIXES)})")
+
+
+def has_backend(api) -> bool:
+    """Whether this OpenCV build can use videoio backend ``api`` (pip wheels have FFmpeg, no GStreamer)."""
+    registry = getattr(cv2, "videoio_registry", None)
+    return bool(registry is not None and registry.hasBackend(api))
+
+
+def capture_args(source: Source, timeout):
+    """The cv2.VideoCapture arguments for ``source``: FFmpeg with open/read timeouts for URLs (so a
+    silent camera fails a read instead of hanging for OpenCV's 30 s), GStreamer for pipelines."""
+    if source.kind == "camera":
+        return (int(source.given),)
+    if source.kind == "gstreamer":
+        return (source.given, cv2.CAP_GSTREAMER)
+    if source.kind == "url" and has_backend(cv2.CAP_FFMPEG):
+        ms = int(max(timeout, 0.001) * 1000)
+        return (source.given, cv2.CAP_FFMPEG, [cv2.CAP_PROP_OPEN_TIMEOUT_MSEC, ms, cv2.CAP_PROP_READ_TIMEOUT_MSEC, ms])
+    return (source.given,)
+
+
+def try_open(source: Source, timeout=10.0):
+    """An opened cv2.VideoCapture of a video or live source, or None; OpenCV's own warnings are held
+    back while it tries (gnv2 says what failed in one line)."""
+    logging_api = getattr(getattr(cv2, "utils", None), "logging", None)
+    level = logging_api.getLogLevel() if logging_api else None
+    if logging_api:
+        logging_api.setLogLevel(logging_api.LOG_LEVEL_ERROR)
+    try:
+        cap = cv2.VideoCapture(*capture_args(source, timeout)) if source.live else cv2.VideoCapture(source.given)
+    finally:
+        if logging_api:
+            logging_api.setLogLevel(level)
+    if not cap.isOpened():
+        cap.release()
+        return None
+    if source.kind == "camera":
+        cap.set(cv2.CAP_PROP_BUFFERSIZE, 1)  # where the driver allows: a slow model sees fresh frames
+    return cap
+
+
+def open_capture(source: Source, timeout=10.0):
+    """An opened capture of ``source``, or the one-line error saying why it is not."""
+    cap = try_open(source, timeout)
+    if cap is not None:
+        return cap
+    if source.kind == "video":
+        raise DataError(f"{source.given}: not a readable video")
+    if source.kind == "camera":
+        raise UserError(f"--source {source.given}: camera {source.given} could not be opened (not connected, "
+                        "not a capture device, or in use by another program)")
+    if source.kind == "gstreamer" and not has_backend(cv2.CAP_GSTREAMER):
+        raise UnsupportedError(f"--source {source.shown!r}: a GStreamer pipeline ('!'), but this OpenCV build "
+                               "has no GStreamer backend (pip's opencv-python-headless has none); use an "
+                               "OpenCV built with GStreamer, or give the camera index or stream URL")
+    what = "pipeline" if source.kind == "gstreamer" else "stream"
+    raise UserError(f"--source {source.shown}: could not open the {what} within {timeout:g} s (unreachable, wrong "
+                    "address or path, or a format this OpenCV cannot read)")
+
+
+def read_frame(cap):
+    """The next BGR frame of ``cap``, or None when it has none (end, drop, timeout, empty frame)."""
+    if cap is None:
+        return None
+    ok, frame = cap.read()
+    return frame if ok and frame is not None and frame.size else None
+
+
+class FrameReader:
+    """Iterate ``(index, name, frame, seconds)`` over a source, frames in the order they come.
+
+    ``reconnect`` tries (0: none) with waits of ``backoff`` s doubling to MAX_BACKOFF_S reopen a live
+    source that stops delivering; a try that opens but yields no frame counts as failed, so a source
+    that accepts connections and sends nothing still ends. ``sleep`` is a parameter for tests.
+    """
+
+    def __init__(self, source, reconnect=5, backoff=0.5, timeout=10.0, sleep=time.sleep):
+        self.source = source if isinstance(source, Source) else classify_source(source)
+        self.reconnect = check_count(reconnect, "reconnect", 0)
+        self.backoff, self.timeout = check_positive(backoff, "backoff"), check_positive(timeout, "timeout")
+        self.sleep = sleep
+        self.cap, self.fps, self.total = None, 25.0, None
+
+    def open(self):
+        """Open a video or live source now (images are read as they are iterated); returns self."""
+        if self.cap is None and self.source.kind not in ("image", "folder"):
+            self.cap = open_capture(self.source, self.timeout)
+            self.fps = self.cap.get(cv2.CAP_PROP_FPS) or 25.0
+            count = self.cap.get(cv2.CAP_PROP_FRAME_COUNT)
+            self.total = int(count) if count and count > 0 else None
+        return self
+
+    def close(self):
+        if self.cap is not None:
+            self.cap.release()
+            self.cap = None
+
+    def __enter__(self):
+        return self.open()
+
+    def __exit__(self, *exc):
+        self.close()
+
+    def frames(self, max_frames=None):
+        """The frames, at most ``max_frames`` of them (None: all, or until a live source cannot be reopened)."""
+        frames = self.image_frames() if self.source.kind in ("image", "folder") else self.capture_frames()
+        max_frames = None if max_frames is None else check_count(max_frames, "max_frames", 1)
+        for count, item in enumerate(frames, 1):
+            yield item
+            if max_frames is not None and count >= max_frames:
+                return  # before reading another: a live source would block for it
+
+    def image_frames(self):
+        """Each image of an image or folder source; a folder's unreadable file is skipped with one warning."""
+        for index, path in enumerate(self.source.paths):
+            try:
+                frame = read_image(path)
+            except ImageDecodeError as e:
+                if self.source.kind == "image":
+                    raise DataError(f"{path}: {e}") from None
+                LOG.warning("skipping %s: %s", path, e)
+                continue
+            yield index, self.source.frame_name(index, path), frame, time.time()
+
+    def capture_frames(self):
+        self.open()
+        index, failed = 0, 0  # failed: reopening tries since the last frame
+        while True:
+            frame = read_frame(self.cap)
+            if frame is not None:
+                failed = 0
+                yield index, self.source.frame_name(index), frame, time.time()
+                index += 1
+                continue
+            if not self.source.live or (self.total is not None and index >= self.total):
+                return  # a file's (or a finite stream's) end, not a drop
+            if not self.reopen(index, failed):
+                return
+            failed += 1
+
+    def reopen(self, frames_read, failed):
+        """One reopening try after a failed read (reported in one line); False when the tries are spent."""
+        self.close()
+        shown, tries = self.source.shown, f"{self.reconnect} tr{'y' if self.reconnect == 1 else 'ies'}"
+        if self.reconnect == 0:
+            LOG.warning("%s: no frame after %d frame(s); the stream ends (reopening is off)", shown, frames_read)
+            return False
+        if failed == 0:
+            LOG.warning("%s: no frame after %d frame(s) (connection lost?); reopening, up to %s", shown,
+                        frames_read, tries)
+        if failed >= self.reconnect:
+            LOG.warning("%s: not reopened in %s; the stream ends after %d frame(s)", shown, tries, frames_read)
+            return False
+        self.sleep(min(self.backoff * 2 ** failed, MAX_BACKOFF_S))
+        self.cap = try_open(self.source, self.timeout)
+        if self.cap is not None:
+            LOG.warning("%s: reopened (try %d of %d)", shown, failed + 1, self.reconnect)
+        return True
