@@ -155,6 +155,6 @@ def build_loss(model, hyp: dict) -> nn.Module:
     """The loss that matches ``model``'s head: dual assignment for end-to-end (YOLOv10) heads."""
     head = model.head
     if getattr(model, "end2end", False):
-        return DualAssignmentLoss(head.nc, head.stride, head.reg_max, o2o_anneal=hyp.get("o2o_anneal", 0.0),
+        return DualAssignmentLoss(head.nc, head.stride, head.reg_max, o2o_anneal=hyp["o2o_anneal"],
                                   **loss_settings(hyp))
     return DetectionLoss(head.nc, head.stride, head.reg_max, **loss_settings(hyp))
