@@ -19,6 +19,7 @@ COMMANDS = {
     "val": ("val", "evaluate weights (.pt or .onnx) on a dataset split"),
     "ablate": ("ablate", "run an ablation grid and write its report"),
     "export": ("export", "export weights to ONNX / FP16 / INT8 / TensorRT"),
+    "convert": ("convert", "YOLOv8-reference weights (yolov8s.pt ...) to gnv2 weights, running nothing in them"),
     "predict": ("predict", "run a detector on images, a video, a camera or a stream"),
     "bench": ("bench", "latency of models and formats, side by side"),
 }

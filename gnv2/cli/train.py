@@ -12,6 +12,7 @@ _MAIN = {
     "epochs": "total epochs", "imgsz": "train/val image size", "batch": "total batch size (over all ranks)",
     "device": "cpu, cuda, cuda:0 (default: cuda if available)", "workers": "dataloader workers per rank",
     "seed": "random seed", "out": "folder for run folders (default runs/train)", "name": "run folder name",
+    "weights": "start from these weights (gnv2 or YOLOv8-reference .pt): every tensor whose name and shape match",
 }
 
 

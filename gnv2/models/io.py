@@ -1,7 +1,9 @@
 """Weights files without pickle: tensors plus a JSON config, readable by ``torch.load(weights_only=True)``.
 
 A gnv2 ``.pt`` is a dict: ``format``, ``version``, ``model_cfg`` (JSON string of the resolved model YAML),
-``model_name``, ``names`` and ``model`` (a state dict). Training checkpoints add their own keys.
+``model_name``, ``names`` and ``model`` (a state dict). Training checkpoints add their own keys. A file in the
+YOLOv8 reference's own format is read too, by ``reference_ckpt``'s restricted unpickler (which runs nothing),
+as the gnv2 weights it converts to.
 """
 
 import io
@@ -13,6 +15,7 @@ from pathlib import Path
 
 import torch
 
+from gnv2.models.reference_ckpt import reference_model
 from gnv2.utils.errors import CheckpointError, UserError
 from gnv2.utils.fileio import atomic_write_bytes
 
@@ -77,8 +80,23 @@ def read_checkpoint(path):
     """Load a gnv2 weights/checkpoint dict, refusing anything that would need arbitrary unpickling.
 
     The contents are checked too (config, weights, names), so a file that loads but holds the wrong
-    things is one CheckpointError line here, not a KeyError wherever it is first used.
+    things is one CheckpointError line here, not a KeyError wherever it is first used. A file of the
+    reference's classes (``ultralytics.*``) is read by the restricted unpickler instead and converted.
     """
+    return _read(path)[0]
+
+
+def _reference_weights(path):
+    """A reference-format file as (the gnv2 weights dict it converts to, its tensors as stored; the model)."""
+    model, state = reference_model(path)
+    ckpt = weights_dict(model, half=False)
+    ckpt.update(model=state, converted_from="reference")
+    _check_contents(ckpt, path)
+    return ckpt, model
+
+
+def _read(path):
+    """(checkpoint dict, the model when reading it meant building one: a reference-format file; else None)."""
     path = Path(path)
     if not path.is_file():
         raise CheckpointError(f"{path}: weights file not found")
@@ -87,6 +105,8 @@ def read_checkpoint(path):
     try:
         ckpt = torch.load(path, map_location="cpu", weights_only=True)
     except pickle.UnpicklingError as e:
+        if _unsafe_global(e).startswith("ultralytics."):  # the reference's format: read without running it
+            return _reference_weights(path)
         raise CheckpointError(f"{path}: refused: it holds {_unsafe_global(e)}, which only unsafe unpickling could "
                               "load; gnv2 weights hold tensors and plain data only") from None
     except (RuntimeError, EOFError, zipfile.BadZipFile, ValueError, OSError) as e:
@@ -94,14 +114,16 @@ def read_checkpoint(path):
     if not isinstance(ckpt, dict) or ckpt.get("format") != FORMAT or "model" not in ckpt:
         raise CheckpointError(f"{path}: not a gnv2 weights file (expected a dict with format='gnv2')")
     _check_contents(ckpt, path)
-    return ckpt
+    return ckpt, None
 
 
 def load_weights(path, key="model"):
-    """(model in eval mode with FP32 weights, checkpoint dict) from a gnv2 weights file."""
+    """(model in eval mode with FP32 weights, checkpoint dict) from a gnv2 (or reference-format) weights file."""
     from gnv2.models.zoo import model_from_config
 
-    ckpt = read_checkpoint(path)
+    ckpt, built = _read(path)
+    if built is not None and key == "model":
+        return built.eval(), ckpt
     cfg = json.loads(ckpt["model_cfg"])
     try:
         model = model_from_config(cfg, names=ckpt.get("names"), model_name=ckpt.get("model_name"))
@@ -118,3 +140,14 @@ def load_weights(path, key="model"):
     except RuntimeError as e:
         raise CheckpointError(f"{path}: weights do not fit the stored model config: {str(e).splitlines()[0]}") from None
     return model.eval(), ckpt
+
+
+def convert_weights(src, out):
+    """Any weights file gnv2 reads (a reference-format one included) written as a gnv2 weights file.
+
+    FP16 when the source is (as the reference stores), so no value changes. Returns (model, source dict)."""
+    model, ckpt = load_weights(src)
+    floats = [v for v in ckpt["model"].values() if v.is_floating_point()]
+    half = bool(floats) and all(v.dtype == torch.float16 for v in floats)
+    save_weights(model, out, half=half, extra={"converted_from": ckpt.get("converted_from", FORMAT)})
+    return model, ckpt

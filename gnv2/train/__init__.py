@@ -64,4 +64,6 @@ def train(model="yolov8n", data=None, config=None, resume=None, **overrides) -> 
     if data is None:
         raise UserError("train: no data given (a data.yaml path)")
     cfg = resolve_config(config, **overrides)
+    if cfg["weights"] and not Path(cfg["weights"]).is_file():  # before any run folder is made
+        raise CheckpointError(f"--weights {cfg['weights']}: file not found (a gnv2 or YOLOv8-reference .pt)")
     return Trainer(model, data, cfg, given=given_keys(config, **overrides)).fit()

@@ -33,6 +33,7 @@ from gnv2.train.optim import (accumulation_steps, apply_warmup, auto_recipe, bui
                               lr_lambda, scaled_weight_decay, warmup_iters)
 from gnv2.train.records import LOSS_NAMES, RunFolder, next_run_dir
 from gnv2.train.reporting import write_final_report
+from gnv2.train.transfer import transfer_into
 from gnv2.utils.errors import ConfigError, UserError
 
 
@@ -76,6 +77,8 @@ class Trainer:
         self._build_loaders(data)
         self._resolve_auto_settings(model)
         self._open_run_folder(resumed)
+        if self.cfg["weights"] and not resumed:  # start from another model's tensors (gnv2.train.transfer)
+            transfer_into(model, self.cfg["weights"], self.run)
         self._build_optimization(model)
         self.start_epoch, self.start_iter, self.best_fitness, self.opt_steps = 0, 0, 0.0, 0
         self.partial = None

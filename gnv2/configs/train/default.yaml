@@ -9,6 +9,8 @@ workers: 8             # dataloader workers per rank (clamped to the CPU count)
 device: null           # null = cuda:0 when available else cpu; "cpu", "cuda:0", ...
 seed: 0                # same seed on CPU -> same losses
 deterministic: true    # deterministic algorithms where torch offers them
+weights: null          # start from these weights (a gnv2 .pt or a YOLOv8-reference checkpoint): every tensor whose
+                       # name (layer by layer, backbone and head each from their first row) and shape match is copied
 out: runs/train        # run folders are written under this folder
 name: exp              # run folder name; exp, exp2, exp3, ... when it exists
 exist_ok: false        # reuse out/name instead of incrementing

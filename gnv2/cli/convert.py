@@ -1,0 +1,23 @@
+"""`gnv2 convert WEIGHTS.pt --out W.pt`: a YOLOv8-reference checkpoint (yolov8s.pt ...) as gnv2 weights.
+
+The reference's file is a pickle of its own classes; gnv2 reads it with a restricted unpickler that runs
+nothing (gnv2.models.reference_ckpt), finds the zoo model with the same tensors and writes plain gnv2
+weights. Any command that takes weights reads such a file the same way; this writes it once.
+"""
+
+
+def add_arguments(p):
+    p.add_argument("weights", help="reference-format checkpoint (e.g. yolov8s.pt) or gnv2 weights")
+    p.add_argument("--out", required=True, help="gnv2 weights file to write")
+
+
+def run(args):
+    from gnv2.models.io import convert_weights
+    from gnv2.utils.checks import check_out_file
+
+    out = check_out_file(args.out)
+    model, ckpt = convert_weights(args.weights, out)
+    source = "reference checkpoint" if ckpt.get("converted_from") == "reference" else "gnv2 weights"
+    print(f"{args.weights} ({source}): {model.model_name}, {model.nc} classes ({', '.join(model.names[:5])}"
+          f"{', ...' if model.nc > 5 else ''}), {len(ckpt['model'])} tensors -> {out}")
+    return 0
