@@ -91,7 +91,7 @@ def auto_recipe(cfg: dict, explicit, n_images: int, nc: int):
     fine-tuning a barn set, a grid row, a test -- has too few steps for SGD's lr0 0.01 to settle and for
     accumulation to ``nbs`` to pay: it takes AdamW at lr0 0.002 * 5 / (4 + nc), beta1 0.9, no raised bias
     lr in warm-up, and a step every batch (nbs = batch); mosaic stays on for at least the first half of
-    the epochs, and YOLOv10's one-to-one assigner anneals its top-k over that half (``o2o_anneal`` 0.5).
+    the epochs, and YOLOv10's one-to-one assigner anneals its top-k over the first quarter (``o2o_anneal`` 0.25).
     Keys the user set (``explicit``) are kept.
     """
     if str(cfg["optimizer"]).lower() != "auto":
@@ -100,7 +100,7 @@ def auto_recipe(cfg: dict, explicit, n_images: int, nc: int):
     if steps >= cfg["short_run_steps"]:
         return {"optimizer": "SGD"}, f"{steps} nominal steps >= short_run_steps {cfg['short_run_steps']}: SGD"
     short = {"lr0": round(0.002 * 5 / (4 + nc), 6), "momentum": 0.9, "warmup_bias_lr": 0.0, "nbs": int(cfg["batch"]),
-             "close_mosaic": min(int(cfg["close_mosaic"]), int(cfg["epochs"]) // 2), "o2o_anneal": 0.5}
+             "close_mosaic": min(int(cfg["close_mosaic"]), int(cfg["epochs"]) // 2), "o2o_anneal": 0.25}
     chosen = dict({k: v for k, v in short.items() if k not in explicit}, optimizer="AdamW")
     settings = ", ".join(f"{k} {v}" for k, v in chosen.items() if k != "optimizer")
     return chosen, f"{steps} nominal steps < short_run_steps {cfg['short_run_steps']}: AdamW ({settings or 'as set'})"

@@ -102,11 +102,11 @@ def test_optimizer_auto_picks_by_run_length_and_keeps_what_the_user_set():
     assert nominal_steps(128, 16, 64, 30) == 60
     chosen, reason = auto_recipe(cfg, set(), n_images=128, nc=1)
     assert chosen == {"optimizer": "AdamW", "lr0": 0.002, "momentum": 0.9, "warmup_bias_lr": 0.0, "nbs": 16,
-                      "close_mosaic": 10, "o2o_anneal": 0.5}
+                      "close_mosaic": 10, "o2o_anneal": 0.25}
     assert "60 nominal steps < short_run_steps 10000" in reason
     chosen, _ = auto_recipe(resolve_config(epochs=6, batch=16), {"lr0", "nbs"}, n_images=128, nc=2)
     assert chosen == {"optimizer": "AdamW", "momentum": 0.9, "warmup_bias_lr": 0.0, "close_mosaic": 3,
-                      "o2o_anneal": 0.5}  # the user's lr0 and nbs stay; mosaic for the first half at least
+                      "o2o_anneal": 0.25}  # the user's lr0 and nbs stay; mosaic for the first half at least
     long_run, reason = auto_recipe(cfg, set(), n_images=118_287, nc=80)  # COCO for 30 epochs: 55470 steps
     assert long_run == {"optimizer": "SGD"} and "55470 nominal steps >= short_run_steps" in reason
     assert auto_recipe(resolve_config(optimizer="SGD"), set(), 128, 1) == ({}, None)
