@@ -15,15 +15,25 @@ $(STAMP): pyproject.toml
 
 venv: $(STAMP)
 
+# The main job on built-in data: synthetic barn scenes, the demo grid (configs/ablation/demo.yaml: YOLOv8n
+# and GNV2 from scratch, the default recipe), its report with CPU latency, GNV2 exported to ONNX and one
+# frame predicted with the SLAM filter's view (boxes, dynamic mask, kept/dropped ORB keypoints).
+DEMO := demo
+
 demo: $(STAMP)
-	$(BIN)/gnv2 data synth --out demo/data --n 240 --imgsz 128 --seed 0
-	@status=0; $(BIN)/gnv2 ablate --grid configs/ablation/table6.yaml --data demo/data/data.yaml --out demo/table6 \
-	  --epochs 5 --imgsz 96 --batch 16 --workers 1 --set optimizer=AdamW --set lr0=0.002 --set nbs=16 \
-	  --set warmup_epochs=1 --set warmup_min_iters=0 --set close_mosaic=2 --set plots=false || status=$$?; \
-	cat demo/table6/report.md; echo; echo "demo report: demo/table6/report.md (+ results.csv/json, curves_table6.png, complexity.png)"; \
-	$(BIN)/gnv2 export --weights demo/table6/table6-gnv2-s0/train/weights/best.pt --format onnx \
-	  --data demo/data/data.yaml --out demo/gnv2.onnx || echo "demo: ONNX export failed (the grid report above stands)"; \
-	exit $$status
+	@start=$$(date +%s); \
+	$(BIN)/gnv2 data synth --out $(DEMO)/data --n 240 --imgsz 128 --seed 0 && \
+	$(BIN)/gnv2 ablate --grid configs/ablation/demo.yaml --data $(DEMO)/data/data.yaml --out $(DEMO)/grid --workers 1 && \
+	$(BIN)/gnv2 export --weights $(DEMO)/grid/demo-gnv2-s0/train/weights/best.pt --format onnx \
+	  --data $(DEMO)/data/data.yaml --out $(DEMO)/gnv2.onnx && \
+	frame=$$(ls $(DEMO)/data/images/val/*.jpg | head -n 1) && \
+	$(BIN)/gnv2 predict --weights $(DEMO)/gnv2.onnx --source $$frame --out $(DEMO)/predict --features orb && \
+	echo && cat $(DEMO)/grid/report.md && echo && \
+	echo "demo: report    $(DEMO)/grid/report.md (results.csv, results.json, latency.json)" && \
+	echo "demo: plots     $(DEMO)/grid/curves_demo.png $(DEMO)/grid/tradeoff.png $(DEMO)/grid/complexity.png" && \
+	echo "demo: ONNX      $(DEMO)/gnv2.onnx (GNV2, FP32, with its metadata)" && \
+	echo "demo: predicted $(DEMO)/predict/$$(basename $${frame%.*}).jpg (boxes, dynamic mask tinted, ORB keypoints kept green / dropped red)" && \
+	echo "demo: $$(( $$(date +%s) - start )) s after the install"
 
 test: $(STAMP)
 	$(BIN)/python -m pytest -q -p no:cacheprovider
@@ -32,7 +42,7 @@ test: $(STAMP)
 # Weights: SLAM_WEIGHTS=path/best.pt, else the GNV2 that `make demo` trained, else the zoo GNV2 with random
 # weights (then expect no detections: the run shows the pipeline, not a detector).
 SLAM_BUILD   := build/slam_frontend
-SLAM_WEIGHTS ?= $(firstword $(wildcard demo/table6/table6-gnv2-s0/train/weights/best.pt) gnv2)
+SLAM_WEIGHTS ?= $(firstword $(wildcard demo/grid/demo-gnv2-s0/train/weights/best.pt) gnv2)
 SLAM_ZOO     := $(if $(filter %.pt,$(SLAM_WEIGHTS)),,yes)
 
 slam-example: $(STAMP)
@@ -50,7 +60,7 @@ slam-example: $(STAMP)
 	@$(if $(SLAM_ZOO),echo "slam-example: random-weight zoo GNV2 (its classes are named class0..79; COCO's person and cow are 0 and 19); run make demo first or pass SLAM_WEIGHTS=best.pt for real detections")
 
 # The README's trade-off figure: the demo report's tradeoff.png (run `make demo` first).
-DEMO_REPORT ?= demo/table6
+DEMO_REPORT ?= demo/grid
 
 readme-figure:
 	@test -s $(DEMO_REPORT)/tradeoff.png || { echo "readme-figure: no $(DEMO_REPORT)/tradeoff.png;" \
