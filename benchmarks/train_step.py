@@ -2,7 +2,7 @@
 
 One step on a fixed batch: forward, loss (task-aligned assignment + CIoU + DFL), backward, gradient clip
 10, SGD step, EMA update; data loading excluded. Each measurement is a fresh process (gnv2's as `gnv2 train`
-starts: short OpenMP spin, the start-up conv-kernel check on this model and batch; the reference's through
+starts: short OpenMP spin, freed memory kept for reuse, the start-up conv-kernel check on this model and batch; the reference's through
 ../shared/bench/reference.sh, as its users run it), and the two alternate over ``--rounds`` rounds so that
 machine noise hits both alike. The ratio is the reference's median s/step over gnv2's (above 1: gnv2 is
 faster). Without --reference only gnv2 is timed and no ratio is printed.
@@ -47,9 +47,10 @@ def fixed_batch(batch, imgsz, nc, boxes_per_image=6, seed=0):
 
 def worker(a):
     """One gnv2 measurement in this (fresh) process; prints one JSON line."""
-    from gnv2.train import shorten_openmp_spin
+    from gnv2.train import keep_freed_memory, shorten_openmp_spin
 
-    shorten_openmp_spin()  # as gnv2 train does, before torch loads
+    shorten_openmp_spin()  # as gnv2 train does: before torch loads ...
+    keep_freed_memory()  # ... and before the first step
     import torch
 
     from gnv2.models import build_model
