@@ -334,7 +334,7 @@ def test_a_grid_whose_rows_failed_does_not_call_itself_complexity_only(env, tmp_
     def failing(model, data, run_dir, resume=None, **settings):
         raise RuntimeError("simulated out-of-memory")
 
-    def profiler(name, nc=2, imgsz=640):  # numbers are not the point here; thop would cost seconds
+    def profiler(name, nc=2, imgsz=640):  # numbers are not the point here; counting would cost seconds
         return {"model": name, "nc": nc, "imgsz": imgsz, "params": 3_000_000, "gflops": 8.7, "size_mb": 6.2,
                 "layers": 1}
 

@@ -1,4 +1,4 @@
-"""`gnv2 profile MODEL | --all`: params, GFLOPs (thop), FP16 size, as JSON lines or the paper's tables;
+"""`gnv2 profile MODEL | --all`: params, GFLOPs, FP16 size, as JSON lines or the paper's tables;
 with --all also the CPU latency of every model, timed side by side (ONNX Runtime, batch 1, all cores)."""
 
 import json

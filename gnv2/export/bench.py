@@ -4,7 +4,7 @@ Runners are timed round-robin (one frame each, in turn, ``runs`` times) so that 
 shared machine hits every runner alike; warm-up calls are excluded. ONNX Runtime's idle threads sleep
 rather than spin (``spin=False``), else the sessions waiting for their turn slow the one running.
 Latency is the model call on a letterboxed real frame (preprocessing and NMS excluded, they are the
-same for every format). Achieved GFLOPS = the model's thop GFLOPs at that size / median seconds.
+same for every format). Achieved GFLOPS = the model's GFLOPs (gnv2.models.profile) at that size / median seconds.
 """
 
 import json

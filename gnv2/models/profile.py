@@ -1,30 +1,66 @@
-"""Complexity figures as the field reports them: parameter count, thop GFLOPs and FP16 weights size."""
+"""Complexity figures as the field reports them: parameter count, GFLOPs and FP16 weights size."""
 
-import contextlib
 import copy
-import io
 import os
 import tempfile
 
 import torch
+from torch import nn
+from torch.utils.flop_counter import FlopCounterMode
 
 from gnv2.models.io import save_weights
 from gnv2.models.zoo import build_model
+
+# What the published YOLO figures count (their counter, thop, hooks nn.Module kinds): the FLOPs torch's
+# FlopCounterMode attributes to convolution and linear layers, plus the per-element work of normalisation
+# and average pooling. Functional products inside custom modules (attention's q @ k) are left out, as
+# thop leaves them out, so every zoo figure equals thop's (checked for all of them at 640) and the
+# paper's deltas stay comparable. Copies and compares (nearest upsampling, max-pooling, activations,
+# concatenation) count zero.
+COUNTED_LAYERS = (nn.Conv1d, nn.Conv2d, nn.Conv3d, nn.ConvTranspose1d, nn.ConvTranspose2d, nn.ConvTranspose3d,
+                  nn.Linear)
+PER_ELEMENT_LAYERS = (nn.modules.batchnorm._BatchNorm, nn.LayerNorm, nn.modules.instancenorm._InstanceNorm,
+                      nn.modules.pooling._AdaptiveAvgPoolNd, nn.modules.pooling._AvgPoolNd)
 
 
 def count_params(model):
     return sum(p.numel() for p in model.parameters())
 
 
-def count_gflops(model, imgsz=640):
-    """2 x thop MACs on a zero 1x3xSxS input, eval mode, unfused (the convention YOLOv8 reports)."""
-    import thop
+def _per_element_macs(module, inputs, output):
+    """Multiply-accumulates of a normalisation or average-pooling layer, by thop's rules."""
+    if isinstance(module, (nn.modules.batchnorm._BatchNorm, nn.LayerNorm, nn.modules.instancenorm._InstanceNorm)):
+        affine = getattr(module, "affine", False) or getattr(module, "elementwise_affine", False)
+        return 2 * inputs[0].numel() * (2 if affine else 1)  # normalise (2) and scale-shift (x2)
+    if isinstance(module, nn.modules.pooling._AdaptiveAvgPoolNd):
+        window = inputs[0].shape[2:].numel() / output.shape[2:].numel()
+        return int((window + 1) * output.numel())  # the window's sum and one division per output
+    if isinstance(module, nn.modules.pooling._AvgPoolNd):
+        return output.numel()
+    return 0
 
+
+
+def count_gflops(model, imgsz=640):
+    """GFLOPs = 2 x multiply-accumulates of one zero 1x3xSxS image, eval mode, unfused (YOLOv8's convention)."""
     m = copy.deepcopy(model).eval()
-    x = torch.zeros(1, 3, imgsz, imgsz)
-    with torch.no_grad(), contextlib.redirect_stdout(io.StringIO()):
-        macs, _ = thop.profile(m, inputs=(x,), verbose=False)
-    return 2 * macs / 1e9
+    macs = []
+    hooks = [mod.register_forward_hook(lambda mod, i, o: macs.append(_per_element_macs(mod, i, o)))
+             for mod in m.modules() if isinstance(mod, PER_ELEMENT_LAYERS)]
+    counter = FlopCounterMode(display=False, depth=None)
+    try:
+        with torch.no_grad(), counter:
+            m(torch.zeros(1, 3, imgsz, imgsz))
+    finally:
+        for h in hooks:
+            h.remove()
+    counts = counter.get_flop_counts()
+    root = type(m).__name__
+    layers = {f"{root}.{name}" for name, mod in m.named_modules() if isinstance(mod, COUNTED_LAYERS)}
+    if layers and not layers & set(counts):
+        raise RuntimeError("FlopCounterMode names modules differently in this torch; update count_gflops")
+    products = sum(sum(ops.values()) for key, ops in counts.items() if key in layers)
+    return (products + 2 * sum(macs)) / 1e9
 
 
 def fp16_size_mb(model):
