@@ -3,6 +3,10 @@
 A split (train/val/test) may be a folder (searched recursively), a list of folders, a .txt file with
 one image path per line, or a single image. Relative paths resolve against ``path``, which itself
 resolves against the YAML's folder, so a dataset folder can be moved as a whole.
+
+Roboflow's exports write ``train: ../train/images`` beside ``train/`` in the YAML's own folder: the
+path is meant from inside the dataset folder. When the literal ``../x`` does not exist but ``x`` does
+(from the same root), that is the one used, as the reference implementation does.
 """
 
 from pathlib import Path
@@ -99,13 +103,26 @@ def _images_in_list_file(txt: Path, root: Path, where: str):
     return out
 
 
+def resolve_entry(item, root: Path) -> Path:
+    """A split entry's path: absolute as given, else under ``root``; Roboflow's ``../x`` is ``root/x`` when
+    only that exists."""
+    p = Path(str(item))
+    if p.is_absolute():
+        return p
+    literal = root / p
+    if not literal.exists() and p.parts[:1] == ("..",) and len(p.parts) > 1:
+        inside = root.joinpath(*p.parts[1:])
+        if inside.exists():
+            return inside
+    return literal
+
+
 def list_images(entry, root: Path, where: str):
     """Image paths of one split entry (folder, list of folders, .txt list or image), sorted, unique."""
     entries = entry if isinstance(entry, (list, tuple)) else [entry]
     images = []
     for item in entries:
-        p = Path(str(item))
-        p = p if p.is_absolute() else root / p
+        p = resolve_entry(item, root)
         if p.is_dir():
             images += images_in(p)
         elif p.is_file() and p.suffix.lower() == ".txt":
@@ -113,7 +130,8 @@ def list_images(entry, root: Path, where: str):
         elif p.is_file() and is_image_file(p):
             images.append(p)
         else:
-            raise ConfigError(f"{where}: {item!r} not found (resolved to {p}); expected a folder, a .txt list "
+            also = f" nor {root.joinpath(*Path(str(item)).parts[1:])}" if str(item).startswith("../") else ""
+            raise ConfigError(f"{where}: {item!r} not found (resolved to {p}{also}); expected a folder, a .txt list "
                               "of images or an image")
     images = sorted(set(images))
     if not images:
