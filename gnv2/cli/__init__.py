@@ -8,6 +8,7 @@ import argparse
 import importlib
 import sys
 
+from gnv2.cli.key_value import KEY_VALUE_COMMANDS, KeyValueError, command_parser, translate
 from gnv2.utils.errors import UserError
 
 # command name -> (module under gnv2.cli, one-line help)
@@ -51,6 +52,12 @@ def main(argv=None):
 
         shorten_openmp_spin()
     parser = build_parser()
+    if argv and argv[0] in KEY_VALUE_COMMANDS:  # `gnv2 train epochs=3` as well as `--epochs 3`
+        try:
+            argv = argv[:1] + translate(argv[1:], command_parser(parser, argv[0]))
+        except KeyValueError as e:
+            print(e, file=sys.stderr)
+            return 2
     args = parser.parse_args(argv)
     try:
         code = args._run(args)
