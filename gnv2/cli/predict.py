@@ -13,7 +13,8 @@ def add_arguments(p):
     p.add_argument("--source", required=True, help=SOURCE_HELP)
     p.add_argument("--out", default="runs/predict", help="output folder (default runs/predict)")
     p.add_argument("--imgsz", type=int, default=None, help="input size (.pt, --dynamic exports; default trained)")
-    p.add_argument("--conf", type=float, default=0.25, help="score threshold (default 0.25)")
+    p.add_argument("--conf", type=float, default=None,
+                   help="score threshold (default: the best-F1 confidence saved with the weights, else 0.25)")
     p.add_argument("--iou", type=float, default=0.7, help="NMS IoU threshold (default 0.7)")
     p.add_argument("--max-det", type=int, default=300, help="detections kept per image (default 300)")
     p.add_argument("--threads", type=int, default=None, help="CPU threads (default: all cores)")

@@ -22,7 +22,8 @@ def add_arguments(parser):
     parser.add_argument("--json", action="store_true", help="print one JSON object instead of a table")
     parser.add_argument("--save-json", action="store_true",
                         help="write predictions.json (COCO results) and ground_truth.json into --out")
-    parser.add_argument("--plots", action="store_true", help="write PR_curve.png and confusion_matrix.png into --out")
+    parser.add_argument("--plots", action="store_true",
+                        help="write PR_curve.png, F1_curve.png and confusion_matrix.png into --out")
     parser.add_argument("--out", default="runs/val", help="output folder (default runs/val)")
 
 

@@ -53,10 +53,21 @@ class DetMetrics:
     best_conf: float = 0.0  # confidence at which precision/recall are reported
     confusion: np.ndarray = None  # (nc+1, nc+1): rows predicted, columns true, index nc = background
     n_images: int = 0
+    loss: np.ndarray = None  # (box, cls, dfl) training loss on these images, when evaluate was given a loss_fn
 
     @property
     def fitness(self):
         return fitness(self)
+
+    @property
+    def deploy_conf(self):
+        """The confidence to deploy with: where the class-mean F1 peaks (where P and R are reported); None
+        when no class has a true positive there, since a threshold of 0 would keep every box."""
+        if self.f1_curve is None or self.gt_counts is None or not (self.gt_counts > 0).any():
+            return None
+        best = int(np.argmin(np.abs(self.conf_grid - self.best_conf)))
+        f1 = float(self.f1_curve[self.gt_counts > 0, best].mean())
+        return round(float(self.best_conf), 4) if f1 > 0 else None
 
     def as_dict(self):
         """The object `gnv2 val --json` prints: plain floats and ints only."""

@@ -1,4 +1,4 @@
-"""PNG figures of a run: PR curves, confusion matrix, training curves and a grid of labelled predictions.
+"""PNG figures of a run: PR and F1 curves, confusion matrix, training curves and a grid of labelled predictions.
 
 Figures are drawn on ``matplotlib.figure.Figure`` with an explicit Agg canvas, never through pyplot,
 so no backend or other global matplotlib state is touched (safe in DataLoader workers and under DDP).
@@ -14,6 +14,7 @@ import numpy as np
 import torch
 from matplotlib.backends.backend_agg import FigureCanvasAgg
 from matplotlib.figure import Figure
+from matplotlib.ticker import MaxNLocator
 
 from gnv2.utils.errors import DataError
 from gnv2.utils.fileio import atomic_write_bytes
@@ -83,6 +84,11 @@ def plot_confusion_matrix(metrics, out_png, normalize=True):
     return _save(fig, out_png)
 
 
+def _cell(text):
+    """A results.csv cell as a float; an empty cell (an epoch that was not validated) is NaN, a gap in the line."""
+    return float("nan") if not text.strip() else float(text)
+
+
 def read_results_csv(csv_path):
     """Columns of a results.csv as {name: float array}; headers may be padded, non-numeric columns are dropped."""
     path = Path(csv_path)
@@ -96,38 +102,85 @@ def read_results_csv(csv_path):
     columns = {}
     for col, name in enumerate(header):
         try:
-            columns[name] = np.array([float(r[col]) for r in rows[1:]])
+            columns[name] = np.array([_cell(r[col]) for r in rows[1:]])
         except (ValueError, IndexError):
             continue
     return columns
 
 
+METRIC_COLUMNS = ("P", "R", "mAP50", "mAP50-95")
+
+
+def results_panels(columns):
+    """{panel title: [column names]}: train losses, validation losses, metrics and (small) learning rate.
+
+    Timing columns and the summed loss are left out: a panel per column buries the curves people read.
+    Reference-style names (``metrics/mAP50(B)``) land in the metrics panel too.
+    """
+    def loss(name, prefix):
+        return name.startswith(prefix) and "loss" in name and "total" not in name
+
+    panels = {
+        "train losses": [c for c in columns if loss(c, "train/")],
+        "val losses": [c for c in columns if loss(c, "val/")],
+        "metrics": [c for c in columns if c in METRIC_COLUMNS or c.startswith("metrics/")],
+        "learning rate": [c for c in columns if c.startswith("lr/")],
+    }
+    return {title: names for title, names in panels.items() if names}
+
+
 def plot_results_csv(csv_path, out_png):
-    """One small panel per numeric column of a training results.csv, against the epoch column (or row number)."""
+    """The training curves of a results.csv against epoch: losses, validation losses, metrics, learning rate."""
     columns = read_results_csv(csv_path)
     x = columns.pop("epoch", None)
-    if not columns:
-        raise DataError(f"{csv_path}: no numeric columns to plot")
+    panels = results_panels(columns)
+    if not panels:
+        raise DataError(f"{csv_path}: no loss, metric or learning-rate columns to plot")
     if x is None:
         x = np.arange(1, len(next(iter(columns.values()))) + 1)
-    ncols = min(5, len(columns))
-    nrows = math.ceil(len(columns) / ncols)
-    fig = _new_figure((3 * ncols, 2.5 * nrows))
-    axes = fig.subplots(nrows, ncols, squeeze=False).ravel()
-    for ax, (name, y) in zip(axes, columns.items()):
-        ax.plot(x, y, marker=".", linewidth=1.5)
-        ax.set_title(name, fontsize=9)
+    ratios = [1.5 if title == "learning rate" else 3 for title in panels]
+    fig = _new_figure((1.3 * sum(ratios), 3.2))
+    axes = fig.subplots(1, len(panels), squeeze=False, gridspec_kw={"width_ratios": ratios})[0]
+    for ax, (title, names) in zip(axes, panels.items()):
+        for name in names:
+            ax.plot(x, columns[name], marker=".", linewidth=1.5, label=name.split("/", 1)[-1])
+        ax.set_title(title, fontsize=9)
+        ax.set_xlabel("epoch", fontsize=8)
+        ax.xaxis.set_major_locator(MaxNLocator(integer=True))
         ax.tick_params(labelsize=7)
-    for ax in axes[len(columns):]:
-        ax.set_axis_off()
+        if title == "metrics":
+            ax.set_ylim(0, 1.02)  # fractions: a flat curve near zero stays visibly near zero
+        if title != "learning rate" or len(names) > 1:
+            ax.legend(fontsize=7)
     fig.tight_layout()
     return _save(fig, out_png)
 
 
+def plot_f1_curve(metrics, out_png):
+    """F1 against confidence at IoU 0.5 per class and their mean, marking the best-F1 confidence (the one
+    saved with the weights as the deploy default)."""
+    fig = _new_figure((7, 5))
+    ax = fig.add_subplot()
+    present = np.flatnonzero(metrics.gt_counts > 0)
+    labelled = len(present) <= MAX_LEGEND_CLASSES
+    for k in present:
+        kwargs = {"label": str(metrics.names[k])} if labelled else {"color": "grey"}
+        ax.plot(metrics.conf_grid, metrics.f1_curve[k], linewidth=1, **kwargs)
+    if len(present):
+        mean = metrics.f1_curve[present].mean(0)
+        conf = metrics.best_conf
+        f1 = float(mean[int(np.argmin(np.abs(metrics.conf_grid - conf)))])
+        ax.plot(metrics.conf_grid, mean, linewidth=3, color="blue", label=f"all classes {f1:.2f} at {conf:.3f}")
+        ax.axvline(conf, color="blue", linestyle=":", linewidth=1)
+    ax.set(xlabel="Confidence", ylabel="F1", xlim=(0, 1), ylim=(0, 1.01), title="F1-Confidence (IoU 0.5)")
+    ax.legend(loc="lower left", fontsize=7)
+    return _save(fig, out_png)
+
+
 def save_metric_plots(metrics, out_dir):
-    """The two figures every validation writes: PR_curve.png and confusion_matrix.png; returns their paths."""
+    """The figures every validation writes: PR_curve.png, F1_curve.png and confusion_matrix.png; their paths."""
     out_dir = Path(out_dir)
-    return [plot_pr_curve(metrics, out_dir / "PR_curve.png"),
+    return [plot_pr_curve(metrics, out_dir / "PR_curve.png"), plot_f1_curve(metrics, out_dir / "F1_curve.png"),
             plot_confusion_matrix(metrics, out_dir / "confusion_matrix.png")]
 
 

@@ -52,6 +52,7 @@ def evaluate(
     progress=True,
     records=None,
     save_json_dir=None,
+    loss_fn=None,
 ):
     """DetMetrics of ``predictor`` on ``dataloader`` (built with augment=False), decoded at conf/iou/max_det.
 
@@ -59,15 +60,21 @@ def evaluate(
     eval mode. ``records``, when a list, receives one dict per image (path, orig_shape, pred
     (N, 6) and gt boxes/classes in original pixels) for prediction plots. ``save_json_dir`` writes
     predictions.json (COCO results) and ground_truth.json (COCO annotations) of exactly what was scored.
+    ``loss_fn(raw, targets) -> (3,) losses`` with a predictor that returns (decoded, raw) gives
+    ``metrics.loss``: the per-image mean of those losses over the split (training's validation losses).
     """
     if isinstance(predictor, nn.Module):
         predictor.eval()
     device = _device_of(predictor, device)
     evaluator = Evaluator(list(names))
+    loss_sum, n_images = 0.0, 0
     bar = tqdm(dataloader, desc="val", leave=False, disable=not progress, dynamic_ncols=True)
     for batch in bar:
         preds = predictor(_float_images(batch["images"], device, half))
         if isinstance(preds, (list, tuple)):
+            if loss_fn is not None:
+                loss_sum = loss_sum + loss_fn(preds[1], batch["targets"].to(device)) * len(batch["images"])
+                n_images += len(batch["images"])
             preds = preds[0]
         dets = postprocess(preds.float(), conf=conf, iou=iou, max_det=max_det, multi_label=multi_label,
                            end2end=end2end)
@@ -84,6 +91,8 @@ def evaluate(
                 records.append(dict(path=path, orig_shape=tuple(shape), pred=pred, gt_boxes=gt_boxes,
                                     gt_classes=gt_classes))
     metrics = evaluator.compute()
+    if n_images:
+        metrics.loss = (loss_sum / n_images).numpy()
     if save_json_dir is not None:
         evaluator.save_coco_json(save_json_dir)
     return metrics

@@ -59,7 +59,8 @@ def export(model, format="onnx", imgsz=None, batch=1, dynamic=False, opset=17, n
     with tempfile.TemporaryDirectory(prefix="gnv2_export_") as tmp:
         fp32 = out if format in FP32_FORMATS else Path(tmp) / "fp32.onnx"
         fp32, deploy, meta = export_onnx(model, fp32, imgsz=imgsz, batch=batch, dynamic=dynamic, opset=opset,
-                                         nms=nms, conf=conf, iou=iou, max_det=max_det, fmt=format)
+                                         nms=nms, conf=conf, iou=iou, max_det=max_det, fmt=format,
+                                         deploy_conf=loaded.conf)
         if format != "onnx":
             write_derived(format, fp32, out, deploy, meta, imgsz, batch, dynamic, data, calib, int8_keep_head,
                           progress)

@@ -65,8 +65,11 @@ def nms_settings(conf, iou, max_det):
 
 
 def export_onnx(model, out, imgsz=640, batch=1, dynamic=False, opset=17, nms=False, conf=0.25, iou=0.7,
-                max_det=300, fmt="onnx"):
-    """Write ``model`` as ONNX to ``out``; returns (path, the deploy model that was traced, metadata)."""
+                max_det=300, fmt="onnx", deploy_conf=None):
+    """Write ``model`` as ONNX to ``out``; returns (path, the deploy model that was traced, metadata).
+
+    ``deploy_conf`` (the weights' saved best-F1 confidence) goes into the metadata as ``conf``.
+    """
     if int(opset) < 11:
         raise UnsupportedError(f"--opset {opset}: gnv2 exports need opset >= 11 (NonMaxSuppression, Range)")
     deploy = deploy_copy(model)
@@ -78,7 +81,7 @@ def export_onnx(model, out, imgsz=640, batch=1, dynamic=False, opset=17, nms=Fal
         anchors = int(deploy(example[:1]).shape[-1])
         module = DetectionsHead(deploy, conf, iou, max_det, topk=min(int(max_det), anchors * deploy.nc))
     proto = slim(trace_to_onnx(module, example, opset, dynamic, nms))
-    meta = build_metadata(model, imgsz, fmt, batch=batch, dynamic=dynamic, nms=settings)
+    meta = build_metadata(model, imgsz, fmt, batch=batch, dynamic=dynamic, nms=settings, conf=deploy_conf)
     set_onnx_metadata(proto, meta)
     proto.producer_name = "gnv2"
     write_onnx(proto, out)

@@ -155,7 +155,7 @@ class TorchBackend:
     def __init__(self, loaded, threads=None, imgsz=None):
         self.path = loaded.path
         size = int(loaded.imgsz or 640) if imgsz is None else check_imgsz(imgsz, int(loaded.model.stride.max()))
-        self.meta = build_metadata(loaded.model, size, "torch", batch=1, dynamic=True)
+        self.meta = build_metadata(loaded.model, size, "torch", batch=1, dynamic=True, conf=loaded.conf)
         self.model = deploy_copy(loaded.model)
         if threads:
             torch.set_num_threads(int(threads))

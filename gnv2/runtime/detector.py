@@ -24,6 +24,7 @@ from gnv2.utils.checks import check_count, check_fraction
 from gnv2.utils.errors import UserError
 
 DYNAMIC_CLASSES = ("person", "cow")
+DEFAULT_CONF = 0.25  # Detector's threshold for weights that carry no saved best-F1 confidence
 
 
 @dataclass
@@ -78,15 +79,18 @@ class Detector:
     """Load once, call per frame: ``det = Detector("gnv2.onnx"); dets = det(frame_bgr)``.
 
     NMS runs here unless the graph already ends in it (``gnv2 export --nms``); then ``conf`` can only
-    raise the export's threshold and ``iou`` is the one baked into the graph.
+    raise the export's threshold and ``iou`` is the one baked into the graph. ``conf`` left out is the
+    best-F1 confidence saved with the weights (a gnv2 .pt from training, or its export's metadata), else 0.25.
     """
 
-    def __init__(self, path, conf=0.25, iou=0.7, max_det=300, threads=None, providers=None, imgsz=None):
-        self.conf, self.iou = check_fraction(conf, "conf"), check_fraction(iou, "iou")
+    def __init__(self, path, conf=None, iou=0.7, max_det=300, threads=None, providers=None, imgsz=None):
+        conf = None if conf is None else check_fraction(conf, "conf")
+        self.iou = check_fraction(iou, "iou")
         self.max_det = check_count(max_det, "max_det", 1)
         threads = None if threads is None else check_count(threads, "threads", 1)
         self.backend = open_backend(path, threads=threads, providers=providers, imgsz=imgsz)
         self.meta = self.backend.meta
+        self.conf = float(self.meta.get("conf") or DEFAULT_CONF) if conf is None else conf
         self.names = list(self.meta["names"])
         self.imgsz = resolve_imgsz(imgsz, self.meta, path)
         self.end2end = bool(self.meta.get("end2end"))

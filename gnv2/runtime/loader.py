@@ -25,6 +25,7 @@ class LoadedModel:
     model: nn.Module  # a DetectionModel
     path: Path = None  # the weights file it came from (None: a module, a zoo name or a YAML)
     imgsz: int = None  # the size it was trained at, when its checkpoint records a run's config
+    conf: float = None  # the best-F1 confidence its training saved (the deploy default), when it did
 
 
 def trained_imgsz(ckpt):
@@ -44,7 +45,7 @@ def load_model(spec, names=None) -> LoadedModel:
         loaded = LoadedModel(spec)
     elif suffix == ".pt":
         model, ckpt = load_weights(spec)
-        loaded = LoadedModel(model, Path(spec), trained_imgsz(ckpt))
+        loaded = LoadedModel(model, Path(spec), trained_imgsz(ckpt), ckpt.get("conf"))
     elif suffix in EXPORT_SUFFIXES:
         raise UserError(f"{spec}: an exported file holds no PyTorch model; give the .pt it was made from")
     else:

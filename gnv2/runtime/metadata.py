@@ -1,5 +1,6 @@
 """What a deployed file must carry so a runtime needs nothing else: class names, strides, input size,
-model name, gnv2 version, and whether the graph already ends in final detections.
+model name, gnv2 version, whether the graph already ends in final detections, and the confidence to
+deploy with (``conf``: the best-F1 confidence of the weights' validation, None when not known).
 
 ONNX files keep it in ``metadata_props`` (one JSON value per key, so lists and booleans survive the
 string-only field); a TensorRT engine has no such field, so it travels in a ``<engine>.json`` sidecar.
@@ -13,11 +14,12 @@ from gnv2.utils.errors import CheckpointError
 from gnv2.utils.fileio import atomic_write_text
 
 KEYS = ("model_name", "names", "nc", "stride", "imgsz", "batch", "dynamic", "end2end", "nms", "format",
-        "gnv2_version", "task")
+        "gnv2_version", "task", "conf")
 
 
-def build_metadata(model, imgsz, fmt, batch=1, dynamic=False, nms=None):
-    """The metadata dict of an export of ``model``; ``nms`` holds the in-graph NMS settings or None."""
+def build_metadata(model, imgsz, fmt, batch=1, dynamic=False, nms=None, conf=None):
+    """The metadata dict of an export of ``model``; ``nms`` holds the in-graph NMS settings or None,
+    ``conf`` the saved best-F1 confidence (``Detector``'s default threshold) or None."""
     from gnv2 import __version__
 
     size = [int(imgsz), int(imgsz)] if isinstance(imgsz, int) else [int(s) for s in imgsz]
@@ -34,6 +36,7 @@ def build_metadata(model, imgsz, fmt, batch=1, dynamic=False, nms=None):
         "format": str(fmt),
         "gnv2_version": __version__,
         "task": "detect",
+        "conf": None if conf is None else float(conf),
     }
 
 

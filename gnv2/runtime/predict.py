@@ -182,7 +182,7 @@ def predict_source(detector, source, out, features=None, max_frames=None, reconn
         return predict_stream(detector, reader, out, features, max_frames)
 
 
-def predict(weights, source, out="runs/predict", conf=0.25, iou=0.7, max_det=300, threads=None, imgsz=None,
+def predict(weights, source, out="runs/predict", conf=None, iou=0.7, max_det=300, threads=None, imgsz=None,
             features=None, nfeatures=1000, max_frames=None, reconnect=5):
     """What ``gnv2 predict`` does: check the source and ``out``, load ``weights`` once, run, save; the records.
 

@@ -36,6 +36,7 @@ def read_config_file(path) -> dict:
         raise ConfigError(f"{path}:{where} not valid YAML: {getattr(e, 'problem', e)}") from None
     if not isinstance(cfg, dict):
         raise ConfigError(f"{path}: expected a mapping of hyper-parameters, got {type(cfg).__name__}")
+    cfg.pop("stopped_early", None)  # args.yaml's record of a patience stop, not a setting: reusable as --config
     defaults = load_defaults()
     for key in cfg:
         if key not in defaults and key not in ("model", "data"):

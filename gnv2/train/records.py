@@ -19,7 +19,22 @@ COLUMNS = (
     + [f"train/{n}_loss" for n in LOSS_NAMES]
     + ["train/total_loss", "lr/pg0", "lr/pg1", "lr/pg2", "P", "R", "mAP50", "mAP50-95", "fitness"]
     + ["epoch_time_s", "val_time_s"]
+    + [f"val/{n}_loss" for n in LOSS_NAMES]
 )
+
+
+def epoch_row(epoch, losses, lrs, metrics, fit, seconds, val_seconds) -> dict:
+    """One results.csv row: train losses (mean over the epoch), learning rates, and, when the epoch was
+    validated, P/R/mAP and the training loss on the validation split."""
+    row = {"epoch": epoch, "epoch_time_s": seconds, "val_time_s": val_seconds, "fitness": fit}
+    row.update({f"train/{n}_loss": float(v) for n, v in zip(LOSS_NAMES, losses)})
+    row["train/total_loss"] = float(losses.sum())
+    row.update({f"lr/pg{j}": lr for j, lr in enumerate(lrs)})
+    if metrics is not None:
+        row.update({"P": metrics.precision, "R": metrics.recall, "mAP50": metrics.map50, "mAP50-95": metrics.map})
+        if metrics.loss is not None:
+            row.update({f"val/{n}_loss": float(v) for n, v in zip(LOSS_NAMES, metrics.loss)})
+    return row
 
 
 def next_run_dir(out, name, exist_ok=False) -> Path:

@@ -1,8 +1,9 @@
 """End-of-run report in the run folder: results.png, the best weights' PR curve, confusion matrix,
 a labelled grid of validation predictions and metrics.json (what the ablation grid reads).
 
-metrics.json holds the metrics of best.pt (and its epoch), the final epoch's, and val mAP50 per epoch,
-so a reader never re-derives the best epoch from results.csv.
+metrics.json holds the metrics of best.pt (and its epoch), the final epoch's, val mAP50 per epoch, the
+best-F1 confidence saved with best.pt (``conf``) and, when ``patience`` ended the run, where it stopped
+(``stopped_early``), so a reader never re-derives the best epoch from results.csv.
 """
 
 import json
@@ -18,7 +19,7 @@ from gnv2.utils.fileio import atomic_write_text
 FINAL_KEYS = ("mAP50", "mAP50-95", "P", "R", "fitness")  # results.csv columns of the final epoch
 
 
-def write_final_report(run, names, val_loader, cfg, device, best=None):
+def write_final_report(run, names, val_loader, cfg, device, best=None, stopped_early=None):
     """Figures and metrics.json of best.pt (else last.pt).
 
     ``best`` = (metrics, records) when the final epoch's validation was the best one: then it is reused;
@@ -40,7 +41,8 @@ def write_final_report(run, names, val_loader, cfg, device, best=None):
     rows = run.rows()
     summary = dict(metrics.as_dict(), fitness=fitness(metrics), best_epoch=int(ckpt["epoch"]), weights=str(weights),
                    epochs_done=len(rows), curve=[_number(r.get("mAP50")) for r in rows],
-                   final=dict(epoch=len(rows), **{k: _number(rows[-1].get(k)) for k in FINAL_KEYS}) if rows else None)
+                   final=dict(epoch=len(rows), **{k: _number(rows[-1].get(k)) for k in FINAL_KEYS}) if rows else None,
+                   conf=ckpt.get("conf"), stopped_early=stopped_early)
     atomic_write_text(run.dir / "metrics.json", json.dumps(summary, indent=2))
     if cfg["plots"]:
         save_metric_plots(metrics, run.dir)

@@ -26,14 +26,16 @@ from gnv2.models.zoo import model_from_config
 from gnv2.runtime.loader import load_model
 from gnv2.train import checkpoint as ckpt_io
 from gnv2.train import ddp
+from gnv2.train.early_stop import EarlyStop
 from gnv2.train.ema import ModelEMA, unwrap
 from gnv2.train.loss import build_loss
 from gnv2.train.kernel_choice import apply_kernels, candidate_sets, choose_kernels, describe
 from gnv2.train.optim import (accumulation_steps, apply_warmup, auto_recipe, build_optimizer, build_scheduler,
                               lr_lambda, scaled_weight_decay, warmup_iters)
-from gnv2.train.records import LOSS_NAMES, RunFolder, next_run_dir
+from gnv2.train.records import LOSS_NAMES, RunFolder, epoch_row, next_run_dir
 from gnv2.train.reporting import write_final_report
 from gnv2.train.transfer import transfer_into
+from gnv2.train.val_loss import PredictWithMaps, batch_loss
 from gnv2.utils.errors import ConfigError, UserError
 
 
@@ -81,7 +83,7 @@ class Trainer:
             transfer_into(model, self.cfg["weights"], self.run)
         self._build_optimization(model)
         self.start_epoch, self.start_iter, self.best_fitness, self.opt_steps = 0, 0, 0.0, 0
-        self.partial = None
+        self.partial, self.early_stop, self.deploy_conf = None, EarlyStop(self.cfg["patience"]), None
         if resumed:
             self._restore(model, resumed)
         self.model = ddp.wrap_model(model, self.dist, self.device, self.cfg["sync_bn"] and self.cuda)
@@ -168,6 +170,8 @@ class Trainer:
         self.start_epoch, self.start_iter = ck["epoch"], ck.get("iteration", 0)
         self.best_fitness, self.opt_steps = ck.get("best_fitness", 0.0), ck.get("opt_steps", 0)
         self.partial = ck.get("partial")
+        self.early_stop.load(ck.get("early_stop"), ck["epoch"])
+        self.deploy_conf = ck.get("conf")
         ckpt_io.restore_rng_state(ck["rng"])
         self.run.truncate(self.start_epoch)
         if self.run.enabled:  # temp files of a write the kill interrupted (never under a final name)
@@ -180,7 +184,8 @@ class Trainer:
             self.before_train()
             for epoch in range(self.start_epoch, self.cfg["epochs"]):
                 losses, seconds = self.train_epoch(epoch)
-                self.after_epoch(epoch, losses, seconds)
+                if self.after_epoch(epoch, losses, seconds):
+                    break
             self.after_train()
         finally:
             ddp.cleanup()
@@ -261,8 +266,10 @@ class Trainer:
 
     # ------------------------------------------------------------------ epoch end
     def after_epoch(self, epoch, losses, seconds):
+        """Validate, record, save; True when ``patience`` ends the run here (on every rank)."""
         lrs = [g["lr"] for g in self.optimizer.param_groups]
         self.scheduler.step()
+        stop = False
         if self.dist.is_main:
             final = epoch + 1 == self.cfg["epochs"]
             self.final_records = [] if final else None  # the final pass also feeds the report's plots
@@ -271,28 +278,28 @@ class Trainer:
             fit = fitness(metrics) if metrics is not None else 0.0
             is_best = metrics is not None and is_new_best(fit, self.best_fitness)
             self.best_fitness = max(self.best_fitness, fit) if metrics is not None else self.best_fitness
-            row = {"epoch": epoch + 1, "epoch_time_s": seconds, "val_time_s": time.time() - t, "fitness": fit}
-            row.update({f"train/{n}_loss": float(v) for n, v in zip(LOSS_NAMES, losses)})
-            row["train/total_loss"] = float(losses.sum())
-            row.update({f"lr/pg{j}": lr for j, lr in enumerate(lrs)})
-            if metrics is not None:
-                row.update({"P": metrics.precision, "R": metrics.recall, "mAP50": metrics.map50,
-                            "mAP50-95": metrics.map})
+            row = epoch_row(epoch + 1, losses, lrs, metrics, fit, seconds, time.time() - t)
             self.run.append(row)
             if metrics is not None:
                 tqdm.write(f"epoch {epoch + 1}: P {metrics.precision:.3f} R {metrics.recall:.3f} "
                            f"mAP50 {metrics.map50:.3f} mAP50-95 {metrics.map:.3f}")
+                self.deploy_conf = metrics.deploy_conf  # best.pt keeps its epoch's, last.pt the latest
+                stop = self.early_stop.step(epoch + 1, is_best) and not final
             ck = self.save_last(epoch + 1, 0, metrics=row)
             if is_best:
                 ckpt_io.save_checkpoint(ck, self.run.best)
             if final and is_best:
                 self.final_best = (metrics, self.final_records)
+            if stop:
+                tqdm.write(self.early_stop.message())
         ddp.barrier(self.dist)
+        return ddp.broadcast_object(stop, self.dist)
 
     def validate(self, records=None):
-        return evaluate(self.ema.ema, self.val_loader, self.names, conf=self.cfg["conf"], iou=self.cfg["iou"],
-                        max_det=self.cfg["max_det"], end2end=unwrap(self.model).end2end, device=self.device,
-                        records=records)
+        """Metrics of the EMA weights, with the training loss on the validation batches (``metrics.loss``)."""
+        return evaluate(PredictWithMaps(self.ema.ema), self.val_loader, self.names, conf=self.cfg["conf"],
+                        iou=self.cfg["iou"], max_det=self.cfg["max_det"], end2end=unwrap(self.model).end2end,
+                        device=self.device, records=records, loss_fn=batch_loss(self.loss_fn))
 
     def save_last(self, epoch, iteration, metrics=None, partial=None):
         """Write last.pt (rank 0); ``epoch`` finished epochs, ``iteration`` batches done in the next one."""
@@ -302,15 +309,16 @@ class Trainer:
                                       scheduler=self.scheduler, ema_updates=self.ema.updates, epoch=epoch,
                                       iteration=iteration, best_fitness=self.best_fitness, config=self.cfg,
                                       metrics=metrics)
-        ck["opt_steps"] = self.opt_steps
-        ck["partial"] = partial
+        ck.update(opt_steps=self.opt_steps, partial=partial, early_stop=self.early_stop.state(), conf=self.deploy_conf)
         ckpt_io.save_checkpoint(ck, self.run.last)
         return ck
 
     def after_train(self):
         if self.dist.is_main:
+            if self.early_stop.record():
+                self.run.write_args(dict(self.cfg, stopped_early=self.early_stop.record()))
             write_final_report(self.run, self.names, self.val_loader, self.cfg, self.device,
-                               best=self.final_best)
+                               best=self.final_best, stopped_early=self.early_stop.record())
             for path in (self.run.best, self.run.last):
                 if path.is_file():
                     ckpt_io.strip_checkpoint(path)

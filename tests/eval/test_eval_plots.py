@@ -17,7 +17,7 @@ def read_png(path):
     return image
 
 
-def test_pr_curve_and_confusion_matrix_pngs(tmp_path):
+def test_pr_f1_curves_and_confusion_matrix_pngs(tmp_path):
     rng = np.random.default_rng(0)
     ev = Evaluator(["person", "cow"])
     for i in range(6):
@@ -26,8 +26,8 @@ def test_pr_curve_and_confusion_matrix_pngs(tmp_path):
         ev.update(i, jittered_predictions(rng, gt, cls, 2, 320, 240), gt, cls)
     m = ev.compute()
     assert m.confusion.sum() > 0
-    pr, cm = save_metric_plots(m, tmp_path / "plots")
-    for path in (pr, cm):
+    pr, f1, cm = save_metric_plots(m, tmp_path / "plots")
+    for path in (pr, f1, cm):
         image = read_png(path)
         assert image.std() > 5  # something was drawn
     assert not list((tmp_path / "plots").glob(".*tmp"))

@@ -16,6 +16,7 @@ name: exp              # run folder name; exp, exp2, exp3, ... when it exists
 exist_ok: false        # reuse out/name instead of incrementing
 save_period_iters: 500 # also write weights/last.pt every N optimizer steps inside an epoch (0 = only at epoch end) so a killed run resumes mid-epoch
 val: true              # validate (EMA weights) after each epoch
+patience: 100          # stop when validation fitness has not improved for this many epochs (0 = off)
 plots: true            # results.png, PR/confusion PNGs, prediction grid
 cache_dir: null        # optional dataloader cache folder
 sync_bn: false         # convert BatchNorm to SyncBatchNorm under DDP
