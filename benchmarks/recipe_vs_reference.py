@@ -105,7 +105,8 @@ def reference_dets(pred_file: Path, ids: dict, nc: int):
     """The reference's results re-keyed to our ids; its category ids are 1-based on non-COCO data."""
     dets = json.loads(Path(pred_file).read_text())
     shift = 1 if dets and min(d["category_id"] for d in dets) >= 1 and max(d["category_id"] for d in dets) == nc else 0
-    return [dict(d, image_id=ids[str(d["image_id"])], category_id=int(d["category_id"]) - shift) for d in dets]
+    by_id = dict(ids, **{str(int(stem)): i for stem, i in ids.items() if stem.isdigit()})  # it writes 00001 as 1
+    return [dict(d, image_id=by_id[str(d["image_id"])], category_id=int(d["category_id"]) - shift) for d in dets]
 
 
 def gnv2_dets(val_dir: Path, ids: dict):
