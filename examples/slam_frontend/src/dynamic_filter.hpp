@@ -1,5 +1,5 @@
 // The paper's dynamic-feature filter: keypoints on people and cows belong to things that move, so a SLAM
-// tracker must not use them. Same rules as gnv2.runtime.slam (reject_rects, dynamic_mask, filter_keypoints):
+// tracker must not use them. Same rules as gnv2.runtime.detector (reject_rects, dynamic_mask, filter_keypoints):
 // each chosen box grown by `dilate` px becomes the half-open pixel rectangle [floor(x1 - d), ceil(x2 + d)) x
 // [floor(y1 - d), ceil(y2 + d)); a keypoint at (x, y) is dropped iff pixel (floor x, floor y) is in one.
 #pragma once
