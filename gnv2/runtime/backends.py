@@ -100,7 +100,9 @@ class OnnxBackend:
         inp = self.session.get_inputs()[0]
         self.input_name = inp.name
         self.fixed_batch = inp.shape[0] if isinstance(inp.shape[0], int) else None
-        self.fixed_size = tuple(inp.shape[2:]) if all(isinstance(s, int) for s in inp.shape[2:]) else None
+        image_input = len(inp.shape) == 4  # (N, 3, H, W); a graph fed other tensors has no image size to check
+        self.fixed_size = (tuple(inp.shape[2:]) if image_input and all(isinstance(s, int) for s in inp.shape[2:])
+                           else None)
         output = self.session.get_outputs()[0]
         self.output_name = output.name
         fixed = self.fixed_size
