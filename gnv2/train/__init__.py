@@ -24,9 +24,10 @@ def keep_freed_memory() -> bool:
 
     A CPU training step frees and re-allocates the same large activation and gradient buffers every
     step. By default each buffer above the mmap threshold (at most 32 MiB) is a fresh mmap whose pages
-    the kernel faults in and zeroes again; served from the heap instead, they are reused as they are:
-    about 10% of a yolov8s step at batch 8, imgsz 320 on 2 cores. The cost is that the process keeps
-    its peak memory until it exits. False (and nothing changed) where the C library has no mallopt.
+    the kernel faults in and zeroes again; served from the heap instead, they are reused as they are.
+    Measured on one 2-core AVX-512 Xeon, yolov8s at batch 8, imgsz 320: 8-15% in a bare step loop, but
+    within noise in benchmarks/train_step.py (2.733 s with it, 2.718 s in an earlier run without). The
+    cost is that the process keeps its peak memory until it exits. False (and nothing changed) where the C library has no mallopt.
     """
     import ctypes
 
