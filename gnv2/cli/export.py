@@ -18,6 +18,9 @@ def add_arguments(p):
     p.add_argument("--calib", type=int, default=None, help="INT8 calibration frames (default 300)")
     p.add_argument("--quantize-head", action="store_true",
                    help="INT8: quantize the last detect convs too (default keeps them and the DFL in FP32)")
+    p.add_argument("--int8-weights", default="auto", choices=("auto", "8", "7"),
+                   help="INT8 weight bits: 7 avoids onnxruntime's 16-bit saturation on CPUs without VNNI; "
+                        "auto (default) writes both and keeps the one closer to FP32 on this CPU")
     p.add_argument("--no-parity", action="store_true", help="skip the parity check after export")
     p.add_argument("--keep-on-parity-fail", action="store_true",
                    help="keep a file that fails its parity check (default: remove it and exit with code 4)")
@@ -30,6 +33,7 @@ def run(args):
     path = export(args.weights, args.format, imgsz=args.imgsz, batch=args.batch, dynamic=args.dynamic,
                   opset=args.opset, nms=args.nms, data=args.data, out=args.out, conf=args.conf, iou=args.iou,
                   max_det=args.max_det, calib=args.calib, int8_keep_head=not args.quantize_head,
+                  int8_weights=args.int8_weights,
                   parity=not args.no_parity, keep_on_parity_fail=args.keep_on_parity_fail)
     print(f"exported {path}")
     return 0

@@ -8,6 +8,7 @@ file with the PyTorch model on real images, so a broken export is visible the mo
 import tempfile
 from pathlib import Path
 
+from gnv2.export.int8 import WEIGHT_BITS
 from gnv2.export.onnx import export_onnx
 from gnv2.export.opencv import opencv_model, write_opencv_sidecar
 from gnv2.export.parity import FP32_TOL, ParityError, check_parity
@@ -29,12 +30,13 @@ def default_out(model, weights, fmt):
 
 
 def export(model, format="onnx", imgsz=None, batch=1, dynamic=False, opset=17, nms=False, data=None, out=None,
-           conf=0.25, iou=0.7, max_det=300, calib=None, int8_keep_head=True, parity=True, parity_images=4,
-           progress=True, keep_on_parity_fail=False, log=print):
+           conf=0.25, iou=0.7, max_det=300, calib=None, int8_keep_head=True, int8_weights="auto", parity=True,
+           parity_images=4, progress=True, keep_on_parity_fail=False, log=print):
     """Export ``model`` (DetectionModel, ``.pt`` path or zoo name) to ``format``; returns the written path.
 
     ``nms`` bakes score filtering (``conf``) and NMS (``iou``, ``max_det``) into ONNX graphs. ``data`` is
-    the dataset YAML whose images calibrate INT8 (``calib`` frames) and, failing coco256, check parity.
+    the dataset YAML whose images calibrate INT8 (``calib`` frames) and, failing coco256, check parity;
+    ``int8_weights`` is "8", "7" or "auto" (``gnv2.export.int8``: the one closer to FP32 on this CPU).
     A file that fails its parity check is removed (ParityError, exit code 4) unless ``keep_on_parity_fail``.
     """
     if format not in FORMATS:
@@ -45,6 +47,8 @@ def export(model, format="onnx", imgsz=None, batch=1, dynamic=False, opset=17, n
         max_det = check_count(max_det, "max_det", 1)
     if calib is not None:
         calib = check_count(calib, "calib", 1)
+    if str(int8_weights) not in WEIGHT_BITS:
+        raise UserError(f"--int8-weights {int8_weights!r}: choose one of {', '.join(WEIGHT_BITS)}")
     out = None if out is None else check_out_file(out)
     if format == "engine":
         from gnv2.runtime.engine import require_tensorrt
@@ -62,8 +66,8 @@ def export(model, format="onnx", imgsz=None, batch=1, dynamic=False, opset=17, n
                                          nms=nms, conf=conf, iou=iou, max_det=max_det, fmt=format,
                                          deploy_conf=loaded.conf)
         if format != "onnx":
-            write_derived(format, fp32, out, deploy, meta, imgsz, batch, dynamic, data, calib, int8_keep_head,
-                          progress)
+            int8 = dict(keep_head_fp32=int8_keep_head, weight_bits=int8_weights, progress=progress, log=log)
+            write_derived(format, fp32, out, deploy, meta, imgsz, batch, dynamic, data, calib, int8)
     if parity:
         report = run_parity(deploy, out, format, imgsz, nms, data, parity_images)
         log(report.line())
@@ -75,7 +79,7 @@ def export(model, format="onnx", imgsz=None, batch=1, dynamic=False, opset=17, n
     return out
 
 
-def write_derived(fmt, fp32, out, deploy, meta, imgsz, batch, dynamic, data, calib, keep_head, progress):
+def write_derived(fmt, fp32, out, deploy, meta, imgsz, batch, dynamic, data, calib, int8):
     """onnx-fp16 / onnx-int8 / engine from the FP32 ONNX at ``fp32`` (onnx-opencv: its C++ sidecar)."""
     if fmt == "onnx-opencv":
         return write_opencv_sidecar(out, meta)
@@ -91,13 +95,14 @@ def write_derived(fmt, fp32, out, deploy, meta, imgsz, batch, dynamic, data, cal
     if fmt == "onnx-int8":
         from gnv2.export.int8 import quantize_int8
 
-        return quantize_int8(fp32, out, deploy, meta, frames, imgsz, keep_head_fp32=keep_head, progress=progress)
+        return quantize_int8(fp32, out, deploy, meta, frames, imgsz, **int8)
     from gnv2.export.tensorrt import build_engine
 
     return build_engine(fp32, out, meta, imgsz, batch=batch, dynamic=dynamic, int8=frames is not None, frames=frames)
 
 
 def run_parity(deploy, path, fmt, imgsz, nms, data, n):
-    """The format's parity check: FP32 ONNX to FP32_TOL, in-graph NMS to half a pixel, others reported."""
-    tolerance = NMS_PARITY_PX if nms else (FP32_TOL if fmt in FP32_FORMATS else None)
+    """The format's parity check: FP32 ONNX to FP32_TOL, FP32 in-graph NMS to half a pixel; FP16, INT8 and
+    engines are reported (their accuracy is judged by mAP: ``gnv2 val`` on the file)."""
+    tolerance = (NMS_PARITY_PX if nms else FP32_TOL) if fmt in FP32_FORMATS else None
     return check_parity(deploy, path, imgsz, data=data, n=n, tolerance=tolerance)
