@@ -11,7 +11,8 @@ def add_arguments(p):
     p.add_argument("--dynamic", action="store_true", help="dynamic batch and image size")
     p.add_argument("--opset", type=int, default=17, help="ONNX opset (default 17)")
     p.add_argument("--nms", action="store_true", help="append score filtering + NMS: output final detections")
-    p.add_argument("--conf", type=float, default=0.25, help="--nms score threshold (default 0.25)")
+    p.add_argument("--conf", type=float, default=None,
+                   help="--nms score threshold (default: the best-F1 confidence saved with the weights, else 0.25)")
     p.add_argument("--iou", type=float, default=0.7, help="--nms IoU threshold (default 0.7)")
     p.add_argument("--max-det", type=int, default=300, help="--nms detections kept per image (default 300)")
     p.add_argument("--data", default=None, help="data YAML: INT8 calibration (and parity) images")

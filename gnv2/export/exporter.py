@@ -12,6 +12,7 @@ from gnv2.export.int8 import WEIGHT_BITS
 from gnv2.export.onnx import export_onnx
 from gnv2.export.opencv import opencv_model, write_opencv_sidecar
 from gnv2.export.parity import FP32_TOL, ParityError, check_parity
+from gnv2.runtime.detector import DEFAULT_CONF
 from gnv2.runtime.loader import load_model
 from gnv2.runtime.metadata import sidecar_path
 from gnv2.utils.checks import check_count, check_fraction, check_imgsz, check_out_file
@@ -30,11 +31,12 @@ def default_out(model, weights, fmt):
 
 
 def export(model, format="onnx", imgsz=None, batch=1, dynamic=False, opset=17, nms=False, data=None, out=None,
-           conf=0.25, iou=0.7, max_det=300, calib=None, int8_keep_head=True, int8_weights="auto", parity=True,
+           conf=None, iou=0.7, max_det=300, calib=None, int8_keep_head=True, int8_weights="auto", parity=True,
            parity_images=4, progress=True, keep_on_parity_fail=False, log=print):
     """Export ``model`` (DetectionModel, ``.pt`` path or zoo name) to ``format``; returns the written path.
 
-    ``nms`` bakes score filtering (``conf``) and NMS (``iou``, ``max_det``) into ONNX graphs. ``data`` is
+    ``nms`` bakes score filtering (``conf``; left out, the best-F1 confidence saved with the weights, else
+    0.25, as ``Detector`` and ``gnv2 predict`` choose) and NMS (``iou``, ``max_det``) into ONNX graphs. ``data`` is
     the dataset YAML whose images calibrate INT8 (``calib`` frames) and, failing coco256, check parity;
     ``int8_weights`` is "8", "7" or "auto" (``gnv2.export.int8``: the one closer to FP32 on this CPU).
     A file that fails its parity check is removed (ParityError, exit code 4) unless ``keep_on_parity_fail``.
@@ -43,8 +45,8 @@ def export(model, format="onnx", imgsz=None, batch=1, dynamic=False, opset=17, n
         raise UserError(f"--format {format!r}: choose one of {', '.join(FORMATS)}")
     batch = check_count(batch, "batch", 1)
     if nms:
-        conf, iou = check_fraction(conf, "conf"), check_fraction(iou, "iou")
-        max_det = check_count(max_det, "max_det", 1)
+        conf = None if conf is None else check_fraction(conf, "conf")
+        iou, max_det = check_fraction(iou, "iou"), check_count(max_det, "max_det", 1)
     if calib is not None:
         calib = check_count(calib, "calib", 1)
     if str(int8_weights) not in WEIGHT_BITS:
@@ -56,6 +58,8 @@ def export(model, format="onnx", imgsz=None, batch=1, dynamic=False, opset=17, n
         require_tensorrt()  # fail before any work on machines without TensorRT + CUDA
     loaded = load_model(model)  # a zoo name or YAML: random weights (benchmarks, smoke tests)
     model = loaded.model
+    if conf is None:
+        conf = DEFAULT_CONF if loaded.conf is None else float(loaded.conf)
     imgsz = int(loaded.imgsz or 640) if imgsz is None else check_imgsz(imgsz, int(model.stride.max()))
     out = out or check_out_file(default_out(model, loaded.path, format))
     if format == "onnx-opencv":  # the graph OpenCV 4.5+ DNN imports (gnv2/export/opencv.py)

@@ -144,7 +144,9 @@ def quantize_int8(src, dst, model, meta, frames, imgsz, keep_head_fp32=True, wei
                 extra_options={"WeightSymmetric": True, "ActivationSymmetric": False},
             )
             reader.rewind()
-        chosen = choose_weight_bits(src, candidates, frames, imgsz, meta.get("nms"), log) if len(candidates) > 1 else weight_bits
+        chosen = weight_bits
+        if len(candidates) > 1:
+            chosen = choose_weight_bits(src, candidates, frames, imgsz, meta.get("nms"), log)
         quantized = load_onnx_proto(candidates[chosen])
     set_onnx_metadata(quantized, meta)
     write_onnx(quantized, dst)

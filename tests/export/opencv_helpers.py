@@ -88,12 +88,12 @@ def class_logits(model, x, level):
     return out[0], out[1].double()
 
 
-def planted_model(name, frame, imgsz, conf=0.25, iou=0.7, per_class=range(2, 7), seed=0):
+def planted_model(name, frame, imgsz, conf=0.25, iou=0.7, per_class=range(2, 12), seed=0):
     """A ``signal_weights`` zoo model made to detect a few objects of every class on ``frame``, by construction.
 
     Boxes: every side's DFL distribution peaks at bin 1 (boxes about two strides wide). Scores: all levels but
     one are switched off (bias -30); there each class's bias puts the cut between two consecutive logits of
-    the model on this frame, at the widest gap among ranks 2-6, so 2-6 anchors per class pass ``conf``.
+    the model on this frame, at the widest gap among ranks 2-11, so 2-11 anchors per class pass ``conf``.
     Returns (model, margins): the cut's half-gap over float32's own error on those logits (runtimes differ
     by about that error, so a large ratio means no anchor can cross the cut), and the smallest distance of
     a same-class candidate pair's IoU from ``iou`` (NMS's cut).
@@ -118,6 +118,23 @@ def planted_model(name, frame, imgsz, conf=0.25, iou=0.7, per_class=range(2, 7),
         half_gaps.append(gap / 2)
     return model, {"score_margin_over_noise": min(half_gaps) / max(noise, 1e-12),
                    "iou_margin": iou_margin(model, x, conf, iou)}
+
+
+MIN_SCORE_MARGIN = 50  # the cut's half-gap over float32's error on this CPU: no runtime's noise crosses it
+MIN_IOU_MARGIN = 1e-2
+
+
+def well_planted_model(name, frame, imgsz, seeds=range(8)):
+    """``planted_model`` with the first seed whose margins clear MIN_SCORE_MARGIN and MIN_IOU_MARGIN.
+
+    float32's error on the logits, and so each seed's margin, differs from CPU to CPU (a seed that clears
+    50x on one machine gave 29x on another); trying the next seed keeps the margin, not the machine, fixed.
+    """
+    for seed in seeds:
+        model, margins = planted_model(name, frame, imgsz, seed=seed)
+        if margins["score_margin_over_noise"] > MIN_SCORE_MARGIN and margins["iou_margin"] > MIN_IOU_MARGIN:
+            break
+    return model, dict(margins, seed=seed)
 
 
 def iou_margin(model, x, conf, iou):

@@ -17,7 +17,7 @@ import gnv2
 from export_helpers import one_torch_thread_per_module  # noqa: F401 (autouse fixture)
 from gnv2.export.exporter import export
 from gnv2.export.images import sample_frames, shared_coco256, synthetic_frames
-from opencv_helpers import PLANTED_NAMES, build_slam_example, planted_model
+from opencv_helpers import MIN_IOU_MARGIN, MIN_SCORE_MARGIN, PLANTED_NAMES, build_slam_example, well_planted_model
 
 IMGSZ = 320
 
@@ -60,10 +60,10 @@ def match(py, cpp):
 @pytest.mark.parametrize("name", ["yolov8n", "yolov10n"])  # class-wise NMS, and the one-to-one head's top-k
 def test_cpp_example_matches_gnv2_detector(name, slam_frontend, frame, tmp_path):
     frame_path, image = frame
-    model, margins = planted_model(name, image, IMGSZ)
+    model, margins = well_planted_model(name, image, IMGSZ)
     # detections exist by construction, and no float noise between runtimes can move a score across conf
     # or an IoU across NMS's cut
-    assert margins["score_margin_over_noise"] > 50 and margins["iou_margin"] > 1e-2, margins
+    assert margins["score_margin_over_noise"] > MIN_SCORE_MARGIN and margins["iou_margin"] > MIN_IOU_MARGIN, margins
     path = export(model, "onnx-opencv", imgsz=IMGSZ, out=tmp_path / f"{name}.onnx", parity=False)
     code, out, err = run_example(slam_frontend, path, frame_path, "--points", "--mask", tmp_path / "mask.png")
     assert code == 0, err
