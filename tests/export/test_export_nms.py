@@ -10,7 +10,7 @@ from torch import nn
 from export_helpers import one_torch_thread_per_module, run_cli, sharpen_scores  # noqa: F401 (autouse fixture)
 from gnv2.runtime.nms import postprocess
 from gnv2.runtime.backends import OnnxBackend
-from gnv2.runtime.metadata import set_onnx_metadata
+from gnv2.runtime.metadata import read_metadata, set_onnx_metadata
 from gnv2.export.nms_graph import DetectionsHead
 from gnv2.export.onnx import export_onnx, trace_to_onnx
 from gnv2.runtime.onnxfile import write_onnx
@@ -84,6 +84,8 @@ def test_predict_with_nms_onnx_matches_predict_with_pt(trained_synth, tmp_path, 
                               "--imgsz", trained_synth.imgsz], capsys)
     assert code == 0, err
     assert "parity" in out and "[ok]" in out
+    saved = trained_synth.metrics["conf"]  # no --conf: the graph filters at the weights' best-F1 confidence
+    assert saved is not None and read_metadata(onnx_path)["nms"]["conf"] == pytest.approx(saved)
     images = tmp_path / "images"
     images.mkdir()
     for p in load_data_config(trained_synth.data)["val"][:12]:
