@@ -12,7 +12,7 @@ from gnv2.export.int8 import WEIGHT_BITS
 from gnv2.export.onnx import export_onnx
 from gnv2.export.opencv import opencv_model, write_opencv_sidecar
 from gnv2.export.parity import FP32_TOL, ParityError, check_parity
-from gnv2.runtime.detector import DEFAULT_CONF
+from gnv2.runtime.detector import default_conf
 from gnv2.runtime.loader import load_model
 from gnv2.runtime.metadata import sidecar_path
 from gnv2.utils.checks import check_count, check_fraction, check_imgsz, check_out_file
@@ -58,8 +58,8 @@ def export(model, format="onnx", imgsz=None, batch=1, dynamic=False, opset=17, n
         require_tensorrt()  # fail before any work on machines without TensorRT + CUDA
     loaded = load_model(model)  # a zoo name or YAML: random weights (benchmarks, smoke tests)
     model = loaded.model
-    if conf is None:
-        conf = DEFAULT_CONF if loaded.conf is None else float(loaded.conf)
+    if nms and conf is None:
+        conf = default_conf(loaded.conf)  # the threshold predict and Detector use for these weights
     imgsz = int(loaded.imgsz or 640) if imgsz is None else check_imgsz(imgsz, int(model.stride.max()))
     out = out or check_out_file(default_out(model, loaded.path, format))
     if format == "onnx-opencv":  # the graph OpenCV 4.5+ DNN imports (gnv2/export/opencv.py)

@@ -25,6 +25,7 @@ from gnv2.export.images import sample_frames
 from gnv2.export.onnx import INPUT_NAME
 from gnv2.export.parity import CONFIDENT
 from gnv2.export.precision import full_precision_nodes
+from gnv2.runtime.backends import make_session
 from gnv2.runtime.detector import preprocess
 from gnv2.runtime.metadata import set_onnx_metadata
 from gnv2.runtime.onnxfile import load_onnx_proto, write_onnx
@@ -40,9 +41,11 @@ class LetterboxCalibrationReader:
 
     def __init__(self, frames, imgsz, input_name=INPUT_NAME, progress=True):
         self.frames, self.imgsz, self.input_name, self.progress = frames, int(imgsz), input_name, progress
-        self.rewind()
+        self.i = 0
 
     def get_next(self):
+        if self.i == 0:  # a bar per calibration pass (auto weight bits makes two)
+            self.bar = tqdm(total=len(self.frames), desc="int8 calibration", leave=False, disable=not self.progress)
         if self.i >= len(self.frames):
             self.bar.close()
             return None
@@ -53,7 +56,6 @@ class LetterboxCalibrationReader:
 
     def rewind(self):
         self.i = 0
-        self.bar = tqdm(total=len(self.frames), desc="int8 calibration", leave=False, disable=not self.progress)
 
 
 def calibration_frames(data=None, n=DEFAULT_CALIB):
@@ -97,9 +99,8 @@ def detections_error(ref, out):
 
 
 def run_onnx(path, batches):
-    import onnxruntime as ort
-
-    session = ort.InferenceSession(str(path), providers=["CPUExecutionProvider"])
+    """Outputs of ``path`` on each batch, on the CPU (the choice is about this CPU's INT8 kernels)."""
+    session = make_session(path, providers=["CPUExecutionProvider"])
     name = session.get_inputs()[0].name
     return [session.run(None, {name: x})[0] for x in batches]
 

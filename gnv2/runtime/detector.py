@@ -75,6 +75,11 @@ class StreamResult:
     time: float
 
 
+def default_conf(saved):
+    """The threshold when none is given: the best-F1 confidence saved with the weights, else DEFAULT_CONF."""
+    return float(saved or DEFAULT_CONF)
+
+
 class Detector:
     """Load once, call per frame: ``det = Detector("gnv2.onnx"); dets = det(frame_bgr)``.
 
@@ -90,7 +95,7 @@ class Detector:
         threads = None if threads is None else check_count(threads, "threads", 1)
         self.backend = open_backend(path, threads=threads, providers=providers, imgsz=imgsz)
         self.meta = self.backend.meta
-        self.conf = float(self.meta.get("conf") or DEFAULT_CONF) if conf is None else conf
+        self.conf = default_conf(self.meta.get("conf")) if conf is None else conf
         self.names = list(self.meta["names"])
         self.imgsz = resolve_imgsz(imgsz, self.meta, path)
         self.end2end = bool(self.meta.get("end2end"))
