@@ -14,7 +14,8 @@ if(OpenCV_VERSION VERSION_LESS 4.5)
 endif()
 message(STATUS "OpenCV ${OpenCV_VERSION} from ${OpenCV_DIR}")
 
-add_executable(slam_frontend src/main.cpp src/detector.cpp src/dynamic_filter.cpp)
+add_executable(slam_frontend src/main.cpp src/detector.cpp src/dynamic_filter.cpp src/replay.cpp src/text.cpp
+               src/track_frames.cpp src/tracker.cpp)
 target_include_directories(slam_frontend PRIVATE ${OpenCV_INCLUDE_DIRS})
 target_link_libraries(slam_frontend PRIVATE ${OpenCV_LIBS})
 target_compile_options(slam_frontend PRIVATE -Wall -Wextra)

@@ -20,17 +20,38 @@ std::vector<int> class_indices(const std::vector<std::string>& names, const std:
     return out;
 }
 
+PixelRect pixel_rect(double x1, double y1, double x2, double y2, int dilate) {
+    const double d = dilate;
+    return {static_cast<long long>(std::floor(x1 - d)), static_cast<long long>(std::floor(y1 - d)),
+            static_cast<long long>(std::ceil(x2 + d)), static_cast<long long>(std::ceil(y2 + d))};
+}
+
+namespace {
+bool chosen(const std::vector<int>& classes, int cls) {
+    return std::find(classes.begin(), classes.end(), cls) != classes.end();
+}
+}  // namespace
+
 std::vector<PixelRect> reject_rects(const std::vector<Detection>& dets, const std::vector<int>& classes, int dilate) {
     std::vector<PixelRect> rects;
-    const double d = dilate;
-    for (const Detection& det : dets) {
-        if (std::find(classes.begin(), classes.end(), det.cls) == classes.end()) continue;
-        rects.push_back({static_cast<long long>(std::floor(static_cast<double>(det.x1) - d)),
-                         static_cast<long long>(std::floor(static_cast<double>(det.y1) - d)),
-                         static_cast<long long>(std::ceil(static_cast<double>(det.x2) + d)),
-                         static_cast<long long>(std::ceil(static_cast<double>(det.y2) + d))});
-    }
+    for (const Detection& det : dets)
+        if (chosen(classes, det.cls)) rects.push_back(pixel_rect(det.x1, det.y1, det.x2, det.y2, dilate));
     return rects;
+}
+
+std::vector<PixelRect> reject_rects(const std::vector<TrackedBox>& tracked, const std::vector<int>& classes, int dilate) {
+    std::vector<PixelRect> rects;
+    for (const TrackedBox& tb : tracked)
+        if (chosen(classes, tb.cls)) rects.push_back(pixel_rect(tb.box.x1, tb.box.y1, tb.box.x2, tb.box.y2, dilate));
+    return rects;
+}
+
+std::vector<PixelRect> track_rects(const std::vector<TrackedBox>& tracked, const std::vector<BoxDetection>& dets,
+                                   double conf, const std::vector<int>& classes, int dilate) {
+    std::vector<TrackedBox> masked = tracked;
+    for (const BoxDetection& d : dets)
+        if (conf >= 0 && d.score > conf) masked.push_back({0, d.box, d.score, d.cls, false, 0.0});
+    return reject_rects(masked, classes, dilate);
 }
 
 cv::Mat dynamic_mask(const std::vector<PixelRect>& rects, cv::Size frame) {

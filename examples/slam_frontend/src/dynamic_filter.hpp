@@ -11,6 +11,7 @@
 #include <opencv2/features2d.hpp>
 
 #include "detector.hpp"
+#include "tracker.hpp"
 
 namespace gnv2 {
 
@@ -21,7 +22,17 @@ struct PixelRect {
 // Class indices of `wanted` names in `names`; throws std::runtime_error when none is known (as gnv2 does).
 std::vector<int> class_indices(const std::vector<std::string>& names, const std::vector<std::string>& wanted);
 
+// The half-open pixel rectangle a box grown by `dilate` px touches.
+PixelRect pixel_rect(double x1, double y1, double x2, double y2, int dilate);
+
 std::vector<PixelRect> reject_rects(const std::vector<Detection>& dets, const std::vector<int>& classes, int dilate);
+// The same rule on a tracker's report, matched and predicted boxes alike (gnv2.runtime.track_mask).
+std::vector<PixelRect> reject_rects(const std::vector<TrackedBox>& tracked, const std::vector<int>& classes, int dilate);
+
+// What the mask covers while tracking (gnv2.runtime.track_mask.tracked_mask): every reported track, matched or
+// predicted, plus this frame's detections scoring above `conf` (conf < 0: tracks only).
+std::vector<PixelRect> track_rects(const std::vector<TrackedBox>& tracked, const std::vector<BoxDetection>& dets,
+                                   double conf, const std::vector<int>& classes, int dilate);
 
 // uint8 mask, 255 where features are rejected (pass 255 - mask to an OpenCV detector to search elsewhere).
 cv::Mat dynamic_mask(const std::vector<PixelRect>& rects, cv::Size frame);

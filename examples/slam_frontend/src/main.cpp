@@ -4,6 +4,8 @@
 //
 //   slam_frontend MODEL.onnx FRAME.jpg [--conf 0.25] [--iou 0.7] [--max-det 300] [--classes person,cow]
 //                 [--dilate 8] [--features 1000] [--points] [--mask mask.png] [--draw drawn.jpg]
+//   slam_frontend --replay DETS.txt [--mask-out DIR] ...   a recorded detection stream through the tracker (replay.hpp)
+//   slam_frontend MODEL.onnx FRAME... --track [--fps 25] ...  frames through the detector and the tracker (track_frames.hpp)
 #include <algorithm>
 #include <cstdio>
 #include <cstdlib>
@@ -20,8 +22,16 @@
 
 #include "detector.hpp"
 #include "dynamic_filter.hpp"
+#include "replay.hpp"
+#include "text.hpp"
+#include "track_frames.hpp"
 
 namespace {
+
+using gnv2::num;
+using gnv2::number;
+using gnv2::quoted;
+using gnv2::split_commas;
 
 struct Args {
     std::string model, frame, mask_out, draw_out;
@@ -35,21 +45,6 @@ struct Args {
 const char* USAGE =
     "usage: slam_frontend MODEL.onnx FRAME [--conf F] [--iou F] [--max-det N] [--classes a,b] [--dilate PX]\n"
     "                     [--features N] [--points] [--mask OUT.png] [--draw OUT.jpg]\n";
-
-std::vector<std::string> split_commas(const std::string& s) {
-    std::vector<std::string> out;
-    std::stringstream ss(s);
-    for (std::string item; std::getline(ss, item, ',');)
-        if (!item.empty()) out.push_back(item);
-    return out;
-}
-
-double number(const std::string& flag, const std::string& value) {
-    char* end = nullptr;
-    const double v = std::strtod(value.c_str(), &end);
-    if (value.empty() || *end != '\0') throw std::invalid_argument(flag + " " + value + ": expected a number");
-    return v;
-}
 
 Args parse(int argc, char** argv) {
     Args a;
@@ -80,25 +75,6 @@ Args parse(int argc, char** argv) {
     a.model = pos[0];
     a.frame = pos[1];
     return a;
-}
-
-std::string quoted(const std::string& s) {
-    std::string out = "\"";
-    for (char c : s) {
-        if (c == '"' || c == '\\') out += '\\', out += c;
-        else if (static_cast<unsigned char>(c) < 0x20) {
-            char buf[8];
-            std::snprintf(buf, sizeof buf, "\\u%04x", c);
-            out += buf;
-        } else out += c;
-    }
-    return out + "\"";
-}
-
-std::string num(double v, int digits = 9) {  // 9 significant digits: a float32 survives the round trip exactly
-    char buf[32];
-    std::snprintf(buf, sizeof buf, "%.*g", digits, v);
-    return buf;
 }
 
 std::string points_json(const std::vector<cv::KeyPoint>& kps) {
@@ -165,22 +141,20 @@ int run(const Args& a) {
     return 0;
 }
 
+int run_model(const Args& a) {
+    try {
+        return run(a);
+    } catch (const cv::Exception& e) {
+        throw std::runtime_error(a.model + ": OpenCV " + CV_VERSION + " failed: " + e.err);
+    }
+}
+
 }  // namespace
 
 int main(int argc, char** argv) {
-    Args args;
-    try {
-        args = parse(argc, argv);
-    } catch (const std::invalid_argument& e) {
-        std::cerr << "slam_frontend: " << e.what() << "\n" << USAGE;
-        return 2;
+    for (int i = 1; i < argc; ++i) {
+        if (std::string(argv[i]) == "--replay") return gnv2::replay_main(argc, argv);
+        if (std::string(argv[i]) == "--track") return gnv2::track_main(argc, argv);
     }
-    try {
-        return run(args);
-    } catch (const cv::Exception& e) {
-        std::cerr << "slam_frontend: " << args.model << ": OpenCV " << CV_VERSION << " failed: " << e.err << "\n";
-    } catch (const std::exception& e) {
-        std::cerr << "slam_frontend: " << e.what() << "\n";
-    }
-    return 1;
+    return gnv2::cli_main([&] { return parse(argc, argv); }, run_model, USAGE);
 }
