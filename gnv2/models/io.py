@@ -15,6 +15,8 @@ from pathlib import Path
 
 import torch
 
+from gnv2.models.ckpt_checks import check_state, check_weights
+from gnv2.models.ckpt_scan import scan_archive, unsafe_message
 from gnv2.models.reference_ckpt import reference_model
 from gnv2.utils.errors import CheckpointError, UserError
 from gnv2.utils.fileio import atomic_write_bytes
@@ -54,28 +56,6 @@ def _unsafe_global(error) -> str:
     return found.group(1) if found else "an object that is not a tensor or a plain container"
 
 
-def _check_contents(ckpt, path):
-    """What every reader of a gnv2 file relies on: a JSON model config, a state dict, a list of names."""
-    cfg_text = ckpt.get("model_cfg")
-    try:
-        cfg = json.loads(cfg_text) if isinstance(cfg_text, str) else None
-    except json.JSONDecodeError as e:
-        raise CheckpointError(f"{path}: its model_cfg is not valid JSON ({e.msg}, char {e.pos}); the file is damaged "
-                              "or was not written by gnv2") from None
-    if not isinstance(cfg, dict) or not isinstance(cfg.get("nc"), int) or cfg["nc"] < 1:
-        raise CheckpointError(f"{path}: lacks a model config (model_cfg: the JSON of the model YAML with nc); "
-                              "it was not written by gnv2")
-    state = ckpt["model"]
-    if not isinstance(state, dict) or not state or not all(isinstance(v, torch.Tensor) for v in state.values()):
-        raise CheckpointError(f"{path}: 'model' is a {type(state).__name__}, not a state dict of tensors; the "
-                              "file was not written by gnv2")
-    names = ckpt.get("names")
-    if names is not None and (not isinstance(names, (list, tuple)) or len(names) != cfg["nc"]
-                              or not all(isinstance(n, str) for n in names)):
-        raise CheckpointError(f"{path}: 'names' must be a list of {cfg['nc']} class names, got {names!r:.60}")
-    return cfg
-
-
 def read_checkpoint(path):
     """Load a gnv2 weights/checkpoint dict, refusing anything that would need arbitrary unpickling.
 
@@ -91,7 +71,7 @@ def _reference_weights(path):
     model, state = reference_model(path)
     ckpt = weights_dict(model, half=False)
     ckpt.update(model=state, converted_from="reference")
-    _check_contents(ckpt, path)
+    check_weights(ckpt, path)
     return ckpt, model
 
 
@@ -102,18 +82,15 @@ def _read(path):
         raise CheckpointError(f"{path}: weights file not found")
     if path.stat().st_size == 0:
         raise CheckpointError(f"{path}: weights file is empty")
+    if scan_archive(path):  # the reference's format: read without running it
+        return _reference_weights(path)
     try:
         ckpt = torch.load(path, map_location="cpu", weights_only=True)
     except pickle.UnpicklingError as e:
-        if _unsafe_global(e).startswith("ultralytics."):  # the reference's format: read without running it
-            return _reference_weights(path)
-        raise CheckpointError(f"{path}: refused: it holds {_unsafe_global(e)}, which only unsafe unpickling could "
-                              "load; gnv2 weights hold tensors and plain data only") from None
+        raise CheckpointError(unsafe_message(path, _unsafe_global(e))) from None
     except (RuntimeError, EOFError, zipfile.BadZipFile, ValueError, OSError) as e:
         raise CheckpointError(f"{path}: not a readable weights file (corrupt or truncated?): {str(e).splitlines()[0]}") from None
-    if not isinstance(ckpt, dict) or ckpt.get("format") != FORMAT or "model" not in ckpt:
-        raise CheckpointError(f"{path}: not a gnv2 weights file (expected a dict with format='gnv2')")
-    _check_contents(ckpt, path)
+    check_weights(ckpt, path)
     return ckpt, None
 
 
@@ -129,11 +106,10 @@ def load_weights(path, key="model"):
         model = model_from_config(cfg, names=ckpt.get("names"), model_name=ckpt.get("model_name"))
     except UserError as e:
         raise CheckpointError(f"{path}: its stored model config cannot be built: {e}") from None
-    except (KeyError, TypeError, ValueError, IndexError) as e:  # a config from a file, not from our code
+    except (KeyError, TypeError, ValueError, IndexError, AttributeError, RuntimeError) as e:  # a file's config
         raise CheckpointError(f"{path}: its stored model config cannot be built ({type(e).__name__}: {e})") from None
     state = ckpt[key]
-    if not isinstance(state, dict) or not all(isinstance(v, torch.Tensor) for v in state.values()):
-        raise CheckpointError(f"{path}: '{key}' is not a state dict of tensors")
+    check_state(state, model.state_dict(), path, key)  # before a tensor is converted or copied
     state = {k: v.float() if v.is_floating_point() else v for k, v in state.items()}
     try:
         model.load_state_dict(state)

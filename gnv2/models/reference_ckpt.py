@@ -3,7 +3,8 @@ running anything they name, and matched to the gnv2 zoo model that holds the sam
 
 A normal unpickler would import and call whatever a file names. Here every class of the reference's and of
 torch.nn's modules becomes an inert stand-in that only keeps the state the pickle hands it; tensors are
-rebuilt from the archive's bytes by our own code; containers are built by their own types; any other
+rebuilt from the archive's bytes by our own code, once their storages, views (``ckpt_archive``), fields
+(``ckpt_checks``) and shapes (against the zoo model) are checked; containers are built by their own types; any other
 callable (``builtins.exec``, ``os.system``, ...) is refused before it could be called. The module tree the
 stand-ins then hold (``_modules`` / ``_parameters`` / ``_buffers``, as torch.nn.Module pickles itself) is the
 state dict; gnv2's zoo models hold the same tensors under ``layers.`` where the reference has ``model.``.
@@ -12,13 +13,15 @@ state dict; gnv2's zoo models hold the same tensors under ``layers.`` where the 
 import io
 import pickle
 import re
-import zipfile
 from collections import OrderedDict
 from dataclasses import dataclass
 from pathlib import Path
 
 import torch
 
+from gnv2.models.ckpt_archive import (UNREADABLE, Refusal, StandIn, StorageKind, TensorRef, TorchZip, materialise,
+                                      rebuild_tensor)
+from gnv2.models.ckpt_checks import MAX_MODULE_DEPTH, check_reference, module_state
 from gnv2.models.parser import load_model_yaml, pick_scale
 from gnv2.models.zoo import build_model, resolve
 from gnv2.utils.errors import CheckpointError
@@ -47,61 +50,11 @@ DTYPE_NAMES = ("float16", "float32", "float64", "bfloat16", "half", "float", "do
 # the zoo models a reference checkpoint may convert to (those the reference ships weights for)
 CONVERTIBLE = ("yolov8n", "yolov8s", "yolov8m", "yolov8l", "yolov8x", "yolov5n", "yolov5s", "yolov5m", "yolov5l",
                "yolov5x", "yolov10n", "yolov10s")
-MAX_DEPTH = 64  # module nesting; a deeper tree is not a model
-
-
-class Refusal(Exception):
-    """Something in the pickle that gnv2 will not build (the message says what)."""
-
-
-class StandIn:
-    """An object of a class the file names: it keeps the arguments and the state the pickle gives it and
-    has no behaviour of its own, so building one runs nothing."""
-
-    def __new__(cls, *args, **kwargs):
-        obj = object.__new__(cls)
-        obj.__dict__.update(pickle_args=args, pickle_state=None)
-        return obj
-
-    def __init__(self, *args, **kwargs):
-        pass
-
-    def __setstate__(self, state):
-        self.__dict__["pickle_state"] = state
-
-
-@dataclass(frozen=True)
-class StorageKind:
-    """What ``torch.HalfStorage`` & co. stand for in a file: the element type of a storage's bytes."""
-
-    dtype: torch.dtype
-
-
-@dataclass(frozen=True)
-class Storage:
-    """A storage's elements as one flat tensor, which the tensors of the file are views of."""
-
-    flat: torch.Tensor
-
-
-def rebuild_tensor(storage, offset, size, stride, *rest):
-    """``torch._utils._rebuild_tensor(_v2)``, our way: a checked strided view of the storage, copied."""
-    if not isinstance(storage, Storage):
-        raise Refusal("a tensor whose data is not a storage of the archive")
-    size, stride = tuple(size), tuple(stride)
-    numbers = (offset, *size, *stride)
-    if not all(isinstance(v, int) and not isinstance(v, bool) and v >= 0 for v in numbers) or len(size) != len(stride):
-        raise Refusal(f"a tensor with offset {offset!r}, size {size!r}, stride {stride!r}")
-    if all(size):
-        last = offset + sum((n - 1) * s for n, s in zip(size, stride))
-        if last >= storage.flat.numel():
-            raise Refusal(f"a tensor of size {size} reaching past its storage ({storage.flat.numel()} elements)")
-    return torch.as_strided(storage.flat, size, stride, offset).clone()
 
 
 def rebuild_parameter(data, *rest):
     """``torch._utils._rebuild_parameter(_with_state)``: the tensor itself is all a state dict needs."""
-    if not isinstance(data, torch.Tensor):
+    if not isinstance(data, (torch.Tensor, TensorRef)):
         raise Refusal("a parameter that holds no tensor")
     return data
 
@@ -126,15 +79,23 @@ def _target(obj, kind, opcode):
     return obj
 
 
+class ForeignGlobal(Refusal):
+    """A global of the pickle that is none of the above: ``name`` is its ``module.name``."""
+
+    def __init__(self, name, message):
+        super().__init__(message)
+        self.name = name
+
+
 class RestrictedUnpickler(pickle._Unpickler):  # the Python unpickler: its opcodes can be narrowed one by one
     """Builds only stand-ins, containers, dtypes and tensors; every other global is refused by name, and the
     opcodes that mutate an object (BUILD, SETITEM(S), APPEND(S), ADDITEMS) only touch what they may."""
 
     dispatch = dict(pickle._Unpickler.dispatch)
 
-    def __init__(self, data: bytes, archive: zipfile.ZipFile, prefix: str):
+    def __init__(self, data: bytes, archive: TorchZip):
         super().__init__(io.BytesIO(data), encoding="utf-8")
-        self.archive, self.prefix = archive, prefix
+        self.archive = archive
         self.stand_ins, self.storages = {}, {}
 
     def load_build(self):
@@ -182,24 +143,18 @@ class RestrictedUnpickler(pickle._Unpickler):  # the Python unpickler: its opcod
             if key not in self.stand_ins:
                 self.stand_ins[key] = type(name, (StandIn,), {"__module__": module, "__qualname__": name})
             return self.stand_ins[key]
-        raise Refusal(f"it names {module}.{name}, which unpickling would call (code, not data); a reference "
-                      "checkpoint holds only tensors, containers and its model classes, and gnv2 builds nothing else")
+        raise ForeignGlobal(f"{module}.{name}", f"it names {module}.{name}, which unpickling would call (code, not "
+                            "data); a reference checkpoint holds only tensors, containers and its model classes, and "
+                            "gnv2 builds nothing else")
 
     def persistent_load(self, pid):
         if not (isinstance(pid, tuple) and len(pid) == 5 and pid[0] == "storage" and isinstance(pid[1], StorageKind)):
-            raise Refusal(f"an unknown persistent id {pid!r:.60}")
-        dtype, key = pid[1].dtype, str(pid[2])
-        if key not in self.storages:
-            name = f"{self.prefix}data/{key}"
-            try:
-                raw = self.archive.read(name)
-            except KeyError:
-                raise Refusal(f"its tensor data {name} is missing") from None
-            itemsize = torch.empty(0, dtype=dtype).element_size()
-            if len(raw) % itemsize:
-                raise Refusal(f"{name} holds {len(raw)} bytes, not a whole number of {dtype} elements")
-            flat = torch.frombuffer(bytearray(raw), dtype=dtype) if raw else torch.empty(0, dtype=dtype)
-            self.storages[key] = Storage(flat)
+            raise Refusal(f"an unknown persistent id of {type(pid).__name__}")
+        key = str(pid[2])
+        if key not in self.storages:  # checked against its member now, read only once its shapes fit
+            self.storages[key] = self.archive.storage(key, pid[1].dtype, pid[4])
+        elif (self.storages[key].dtype, self.storages[key].numel) != (pid[1].dtype, pid[4]):
+            raise Refusal(f"its storage {key!r:.40} is declared twice, as different types or sizes")
         return self.storages[key]
 
 
@@ -210,28 +165,17 @@ RestrictedUnpickler.dispatch.update({
 
 
 def load_reference_pickle(path):
-    """The object a torch zip-format checkpoint holds, with the reference's classes as stand-ins."""
+    """The object a torch zip-format checkpoint holds, with the reference's classes as stand-ins and its
+    tensors as checked TensorRefs (nothing read from the archive but the pickle)."""
     path = Path(path)
-    try:
-        archive = zipfile.ZipFile(path)
-    except (zipfile.BadZipFile, OSError):
-        raise CheckpointError(f"{path}: not a zip-format torch checkpoint (re-save it with torch >= 1.6)") from None
-    with archive:
-        names = archive.namelist()
-        pickles = [n for n in names if n.endswith("/data.pkl") and n.count("/") == 1]
-        if len(pickles) != 1:
-            raise CheckpointError(f"{path}: holds {len(pickles)} data.pkl records, expected one (not a torch checkpoint)")
-        prefix = pickles[0][: -len("data.pkl")]
-        if prefix + "byteorder" in names and archive.read(prefix + "byteorder").strip() != b"little":
-            raise CheckpointError(f"{path}: written on a big-endian machine; re-save it on a little-endian one")
+    with TorchZip(path) as archive:
         try:
-            return RestrictedUnpickler(archive.read(pickles[0]), archive, prefix).load()
+            return RestrictedUnpickler(archive.pickle_bytes(), archive).load()
         except Refusal as e:
             raise CheckpointError(f"{path}: refused: {e}") from None
-        except (pickle.UnpicklingError, EOFError, AttributeError, TypeError, ValueError, KeyError, IndexError,
-                RuntimeError, RecursionError, zipfile.BadZipFile) as e:
+        except UNREADABLE as e:
             raise CheckpointError(f"{path}: not a readable reference checkpoint ({type(e).__name__}: "
-                                  f"{str(e).splitlines()[0] if str(e) else ''})") from None
+                                  f"{str(e).splitlines()[0][:120] if str(e) else ''})") from None
 
 
 @dataclass
@@ -245,20 +189,13 @@ class ReferenceModel:
     hint: str = None  # the model name the file's own config gives (e.g. yolov8s)
 
 
-def _state_of(obj, where):
-    state = obj.pickle_state if isinstance(obj, StandIn) else None
-    state = state[0] if isinstance(state, tuple) and len(state) == 2 else state  # (dict, slots)
-    if not isinstance(state, dict):
-        raise Refusal(f"{where} is a {type(obj).__name__}, not a module")
-    return state
-
-
 def module_tensors(obj, prefix="", out=None, depth=0):
-    """The state dict of a stand-in module tree, in ``nn.Module.state_dict`` order."""
+    """The state dict (TensorRefs) of a stand-in module tree that ``check_reference`` passed, in
+    ``nn.Module.state_dict`` order."""
     out = {} if out is None else out
-    if depth > MAX_DEPTH:
-        raise Refusal(f"modules nested deeper than {MAX_DEPTH} at {prefix!r}")
-    state = _state_of(obj, prefix.rstrip(".") or "the model")
+    if depth > MAX_MODULE_DEPTH:
+        raise Refusal(f"modules nested deeper than {MAX_MODULE_DEPTH} at {prefix!r}")
+    state = module_state(obj, prefix.rstrip(".") or "the model")
     skipped = state.get("_non_persistent_buffers_set") or set()
     for kind in ("_parameters", "_buffers"):
         entries = state.get(kind) or {}
@@ -267,7 +204,7 @@ def module_tensors(obj, prefix="", out=None, depth=0):
         for name, tensor in entries.items():
             if tensor is None or (kind == "_buffers" and name in skipped):
                 continue
-            if not isinstance(tensor, torch.Tensor):
+            if not isinstance(tensor, TensorRef):
                 raise Refusal(f"{prefix}{name} is a {type(tensor).__name__}, not a tensor")
             out[f"{prefix}{name}"] = tensor
     children = state.get("_modules") or {}
@@ -279,15 +216,6 @@ def module_tensors(obj, prefix="", out=None, depth=0):
     return out
 
 
-def _names(value, nc):
-    """The class names as a list: the reference keeps a dict {index: name}."""
-    if isinstance(value, dict):
-        value = [value[k] for k in sorted(value)] if sorted(value) == list(range(len(value))) else None
-    if isinstance(value, (list, tuple)) and len(value) == nc and all(isinstance(n, str) for n in value):
-        return list(value)
-    return None
-
-
 def _hint(cfg):
     """yolov8s from the file's config (``yaml_file: yolov8s.yaml``; the reference's 'u' models: yolov5su)."""
     found = re.match(r"(yolov(?:5|8|10)[nsmlx])u?$", Path(str(cfg.get("yaml_file", ""))).stem)
@@ -297,25 +225,16 @@ def _hint(cfg):
 def read_reference(path) -> ReferenceModel:
     """The model a reference checkpoint holds (its EMA when it has one, as the reference itself loads)."""
     path = Path(path)
-    ckpt = load_reference_pickle(path)
-    model = ckpt if isinstance(ckpt, StandIn) else None
-    if isinstance(ckpt, dict):
-        model = ckpt.get("ema") if isinstance(ckpt.get("ema"), StandIn) else ckpt.get("model")
-    if not isinstance(model, StandIn):
-        raise CheckpointError(f"{path}: holds no model (expected a dict with 'model' or 'ema', as the reference saves)")
+    model, attrs, nc, names = check_reference(load_reference_pickle(path), path)
     try:
-        attrs = _state_of(model, "the model")
-        layers = (attrs.get("_modules") or {}).get("model")
-        rows = tuple(type(m).__name__ for m in (_state_of(layers, "model").get("_modules") or {}).values())
+        rows = tuple(type(m).__name__ for m in module_state(attrs["_modules"]["model"], "model")["_modules"].values())
         tensors = module_tensors(model)
     except Refusal as e:
         raise CheckpointError(f"{path}: refused: {e}") from None
     state = {"layers." + k[len("model."):]: v for k, v in tensors.items() if k.startswith("model.")}
-    cfg = attrs.get("yaml") if isinstance(attrs.get("yaml"), dict) else {}
-    nc = cfg.get("nc", attrs.get("nc"))
-    if not isinstance(nc, int) or nc < 1 or not state:
-        raise CheckpointError(f"{path}: its model has no class count (yaml nc) or no tensors under 'model.'")
-    return ReferenceModel(state, rows, nc, _names(attrs.get("names"), nc), _hint(cfg))
+    if not state:
+        raise CheckpointError(f"{path}: its model has no tensors under 'model.'")
+    return ReferenceModel(state, rows, nc, names, _hint(attrs.get("yaml") or {}))
 
 
 def _zoo_signature(name):
@@ -338,7 +257,8 @@ def match_zoo_model(ref: ReferenceModel, path="checkpoint"):
         model = build_model(name, nc=ref.nc, names=ref.names)
         target = model.state_dict()
         fits = sum(k in ref.state and ref.state[k].shape == v.shape for k, v in target.items())
-        if fits == len(target) == len(ref.state):
+        if fits == len(target) == len(ref.state):  # shapes checked: now the bytes may be read
+            ref.state = materialise(ref.state)
             model.load_state_dict(ref.state)
             return model
         closest = max(closest or (0, 0, ""), (fits, len(target), name))

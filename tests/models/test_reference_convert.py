@@ -15,7 +15,8 @@ from reference_layout import pickle_globals, write_reference_checkpoint
 from gnv2.cli import main
 from gnv2.models import build_model
 from gnv2.models.io import load_weights, read_checkpoint
-from gnv2.models.reference_ckpt import Refusal, RestrictedUnpickler, Storage, rebuild_tensor
+from gnv2.models.ckpt_archive import Refusal, Storage, rebuild_tensor
+from gnv2.models.reference_ckpt import RestrictedUnpickler
 from gnv2.utils.errors import CheckpointError
 
 NAMES = ["person", "cow", "calf"]
@@ -145,4 +146,4 @@ class Reduces:
 ])
 def test_opcodes_that_mutate_touch_only_what_they_may(obj, refused):
     with pytest.raises(Refusal, match=refused):
-        RestrictedUnpickler(pickle.dumps(obj, protocol=2), archive=None, prefix="").load()
+        RestrictedUnpickler(pickle.dumps(obj, protocol=2), archive=None).load()
