@@ -10,10 +10,9 @@ import re
 from dataclasses import dataclass, field
 from pathlib import Path
 
-import yaml
-
 from gnv2.utils.defaults import load_defaults
 from gnv2.utils.errors import ConfigError
+from gnv2.utils.yaml_io import LineDict, read_yaml
 
 PAPER_GRID = Path(__file__).resolve().parents[1] / "configs" / "ablation" / "paper.yaml"  # the paper's Tables 3-6
 TABLE_KEYS = ("name", "title", "baseline", "train", "rows")
@@ -46,34 +45,9 @@ class Grid:
     source: str
 
 
-class _Map(dict):
-    """A mapping that remembers the line it started on."""
-
-    line = None
-
-
-class _LineLoader(yaml.SafeLoader):
-    pass
-
-
-def _construct_map(loader, node):
-    m = _Map(loader.construct_mapping(node, deep=True))
-    m.line = node.start_mark.line + 1
-    return m
-
-
-_LineLoader.add_constructor(yaml.resolver.BaseResolver.DEFAULT_MAPPING_TAG, _construct_map)
-
-
 def _read_yaml(path: Path):
-    if not path.is_file():
-        raise ConfigError(f"{path}: grid file not found")
-    try:
-        return yaml.load(path.read_text(), Loader=_LineLoader)
-    except yaml.YAMLError as e:
-        mark = getattr(e, "problem_mark", None)
-        where = f" line {mark.line + 1}:" if mark else ""
-        raise ConfigError(f"{path}:{where} not valid YAML: {getattr(e, 'problem', e)}") from None
+    """The grid file through the one YAML reader (gnv2.utils.yaml_io): mappings remember their line."""
+    return read_yaml(path, "grid file")
 
 
 def _where(path, obj=None, table=None, row=None):
@@ -116,7 +90,7 @@ def _grid_relative_yaml(model, base_dir: Path) -> str:
 def _parse_row(raw, index, path, table):
     where = _where(path, raw, table, index)
     if isinstance(raw, str):
-        raw = _Map(model=raw)
+        raw = LineDict(model=raw)
     if not isinstance(raw, dict):
         raise ConfigError(f"{where}: a row is a model name or a mapping with 'model', got {raw!r}")
     unknown = [k for k in raw if k not in ROW_KEYS]

@@ -18,6 +18,7 @@ def add_arguments(p):
 
 def run(args):
     from gnv2.export.bench import bench, format_profile, format_table
+    from gnv2.utils.checks import check_count, check_imgsz
     from gnv2.utils.errors import UserError
     from gnv2.utils.fileio import atomic_write_text
 
@@ -27,6 +28,9 @@ def run(args):
         raise UserError("--models and --formats need at least one entry each")
     if args.runs < 1 or args.warmup < 0:
         raise UserError(f"--runs must be >= 1 and --warmup >= 0, got {args.runs} and {args.warmup}")
+    check_imgsz(args.imgsz)  # the upper bounds of gnv2.utils.checks
+    for name, minimum in (("runs", 1), ("warmup", 0), ("calib", 1)):
+        check_count(getattr(args, name), name, minimum)
     rows = bench(models, imgsz=args.imgsz, formats=formats, threads=args.threads, runs=args.runs,
                  warmup=args.warmup, calib=args.calib, data=args.data, profile=args.profile)
     print(format_table(rows))

@@ -76,8 +76,11 @@ def _convert(args):
 
 def _synth(args):
     from gnv2.datasets.synth import generate
+    from gnv2.utils.checks import MAX_IMGSZ, check_count
 
     if not 0 <= args.val_fraction < 1:
         raise UserError(f"--val-fraction must be in [0, 1), got {args.val_fraction}")
+    check_count(args.n, "n", 1)
+    check_count(args.imgsz, "imgsz", 32, MAX_IMGSZ)  # the bound of gnv2.utils.checks
     print(f"wrote {generate(args.out, n=args.n, imgsz=args.imgsz, seed=args.seed, val_fraction=args.val_fraction)}")
     return 0

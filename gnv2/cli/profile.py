@@ -23,9 +23,11 @@ def run(args):
     from gnv2.ablate.grid import PAPER_GRID, load_grid
     from gnv2.models import list_models
     from gnv2.models.profile import profile_model
+    from gnv2.utils.checks import check_imgsz
 
     if args.imgsz < 32 or args.imgsz % 32:
         raise UserError(f"--imgsz must be a positive multiple of 32, got {args.imgsz}")
+    check_imgsz(args.imgsz)  # and at most gnv2.utils.checks.MAX_IMGSZ
     if args.nc is not None and args.nc < 1:
         raise UserError(f"--nc must be >= 1, got {args.nc}")
     if bool(args.all) == bool(args.model):

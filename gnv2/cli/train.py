@@ -17,13 +17,19 @@ _MAIN = {
 
 
 def _value(text):
-    """CLI values are numbers where they look like numbers (1e-3 too), else YAML scalars (true, null, SGD)."""
+    """CLI values are numbers where they look like numbers (1e-3 too), else YAML scalars (true, null, SGD).
+    An empty value is refused: it would otherwise mean "the default" without a word."""
+    if not text.strip():
+        raise argparse.ArgumentTypeError("has no value; give one or leave the flag out")
     for kind in (int, float):
         try:
             return kind(text)
         except ValueError:
             pass
-    return yaml.safe_load(text)
+    try:
+        return yaml.safe_load(text)
+    except yaml.YAMLError:
+        return text
 
 
 def add_arguments(parser):

@@ -56,8 +56,9 @@ def _check_label(path: Path, nc: int):
         text = data.decode("utf-8")
     except OSError as e:
         return np.zeros((0, 5), np.float64), [Problem(str(path), None, f"cannot read label: {e.strerror}")]
-    except UnicodeDecodeError as e:
-        return np.zeros((0, 5), np.float64), [Problem(str(path), None, f"not UTF-8 text ({e.reason})")]
+    except UnicodeDecodeError as e:  # the line and the byte, as gnv2.utils.yaml_io says it for YAML files
+        line, byte = data.count(b"\n", 0, e.start) + 1, data[e.start]
+        return np.zeros((0, 5), np.float64), [Problem(str(path), line, f"not UTF-8 text (byte 0x{byte:02x})")]
     return parse_label_text(text, nc, str(path))
 
 

@@ -11,12 +11,13 @@ path is meant from inside the dataset folder. When the literal ``../x`` does not
 
 from pathlib import Path
 
-import yaml
-
 from gnv2.utils.errors import ConfigError
+from gnv2.utils.yaml_io import at, check_keys, expect, read_mapping, read_text
 
 IMAGE_SUFFIXES = frozenset({".jpg", ".jpeg", ".png", ".bmp", ".tif", ".tiff", ".webp", ".dng", ".pfm", ".mpo"})
 SPLITS = ("train", "val", "test")
+DATA_KEYS = ("path", *SPLITS, "names", "nc")
+QUIET_KEYS = ("roboflow", "download")  # what Roboflow and the reference write there: ignored without a word
 
 
 def is_image_file(path: Path) -> bool:
@@ -51,17 +52,6 @@ def label_path_for(image: Path) -> Path:
     return swapped if swapped is not None else beside
 
 
-def _key_lines(text: str) -> dict:
-    """Line number (1-based) of each top-level key, so errors can point at the row to fix."""
-    try:
-        node = yaml.compose(text)
-    except yaml.YAMLError:
-        return {}
-    if not isinstance(node, yaml.MappingNode):
-        return {}
-    return {k.value: k.start_mark.line + 1 for k, _ in node.value if isinstance(k, yaml.ScalarNode)}
-
-
 def _parse_names(raw, where: str):
     if isinstance(raw, (list, tuple)):
         names = [str(n) for n in raw]
@@ -89,10 +79,12 @@ def _parse_names(raw, where: str):
 
 def _images_in_list_file(txt: Path, root: Path, where: str):
     out = []
-    for lineno, line in enumerate(txt.read_text().splitlines(), 1):
+    for lineno, line in enumerate(read_text(txt, "image list").splitlines(), 1):
         line = line.strip()
         if not line or line.startswith("#"):
             continue
+        if "\0" in line:
+            raise ConfigError(f"{txt}:{lineno}: a NUL character in an image path ({where})")
         p = Path(line)
         if not p.is_absolute():
             beside_list = txt.parent / p
@@ -122,6 +114,8 @@ def list_images(entry, root: Path, where: str):
     entries = entry if isinstance(entry, (list, tuple)) else [entry]
     images = []
     for item in entries:
+        if isinstance(item, (dict, list, bool)) or item is None or "\0" in str(item):
+            raise ConfigError(f"{where}: expected a path (a folder, a .txt list of images or an image), got {item!r}")
         p = resolve_entry(item, root)
         if p.is_dir():
             images += images_in(p)
@@ -146,23 +140,19 @@ def load_data_config(path) -> dict:
         yaml_file = yaml_file / "data.yaml"
     if not yaml_file.is_file():
         raise ConfigError(f"{yaml_file}: data config not found")
-    text = yaml_file.read_text()
-    try:
-        cfg = yaml.safe_load(text)
-    except yaml.YAMLError as e:
-        raise ConfigError(f"{yaml_file}: not valid YAML: {e}") from None
-    if not isinstance(cfg, dict):
-        raise ConfigError(f"{yaml_file}: expected a mapping with path/train/val/names")
-    lines = _key_lines(text)
+    cfg = read_mapping(yaml_file, "data config")
+    check_keys(cfg, DATA_KEYS, "data config", warn=True, quiet=QUIET_KEYS)
 
     def where(key):
-        return f"{yaml_file} line {lines[key]}" if key in lines else f"{yaml_file}"
+        return at(cfg, key, source=yaml_file)
 
     if "names" not in cfg:
         raise ConfigError(f"{yaml_file}: missing 'names' (a list of class names or {{id: name}})")
     names = _parse_names(cfg["names"], where("names"))
-    if "nc" in cfg and int(cfg["nc"]) != len(names):
+    if "nc" in cfg and expect(cfg["nc"], int, "nc", where("nc")) != len(names):
         raise ConfigError(f"{where('nc')}: nc={cfg['nc']} but 'names' lists {len(names)} classes")
+    if cfg.get("path") is not None and (not isinstance(cfg["path"], str) or "\0" in cfg["path"]):
+        raise ConfigError(f"{where('path')}: 'path' must be a folder path, got {cfg['path']!r}")
     root = Path(str(cfg.get("path") or "."))
     root = (root if root.is_absolute() else yaml_file.parent / root).resolve()
     if not root.is_dir():

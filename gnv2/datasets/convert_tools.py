@@ -14,6 +14,7 @@ import numpy as np
 from gnv2.datasets.imageio import ImageDecodeError, decode_image, read_image
 from gnv2.datasets.yolo_writer import LOG, Record, find_image
 from gnv2.utils.errors import DataError
+from gnv2.utils.yaml_io import read_text
 
 
 def _image_size(source, origin):
@@ -32,7 +33,7 @@ def _voc_splits(root: Path):
     for name, split in (("trainval", "train"), ("train", "train"), ("val", "val"), ("test", "test")):
         f = folder / f"{name}.txt"
         if f.is_file():
-            for line in f.read_text().split():
+            for line in read_text(f, "VOC image set list").split():  # a latin-1 byte: one line naming file:line
                 splits[line] = split  # later files win: train.txt/val.txt refine trainval.txt
     return splits
 

@@ -13,6 +13,7 @@ import cv2
 import numpy as np
 
 from gnv2.augment.geometry import PAD_VALUE
+from gnv2.datasets.image_header import pixel_limit_reason
 from gnv2.utils.errors import DataError
 
 JPEG_MAGIC = b"\xff\xd8"
@@ -66,13 +67,19 @@ def decode_image(data: bytes, reduce: int = 1):
     """Decode file bytes to uint8 BGR; ``reduce`` in {1, 2, 4, 8} decodes JPEGs at 1/reduce size (fast)."""
     if not data:
         raise ImageDecodeError("zero-byte file")
+    too_large = pixel_limit_reason(data)  # from the header, before a byte is decoded (image_header.py)
+    if too_large:
+        raise ImageDecodeError(too_large)
     buf = np.frombuffer(data, np.uint8)
-    if data.startswith(JPEG_MAGIC):
-        flags = {1: cv2.IMREAD_COLOR, 2: cv2.IMREAD_REDUCED_COLOR_2, 4: cv2.IMREAD_REDUCED_COLOR_4,
-                 8: cv2.IMREAD_REDUCED_COLOR_8}[reduce]
-        image = cv2.imdecode(buf, flags)
-    else:
-        image = cv2.imdecode(buf, cv2.IMREAD_UNCHANGED)
+    try:
+        if data.startswith(JPEG_MAGIC):
+            flags = {1: cv2.IMREAD_COLOR, 2: cv2.IMREAD_REDUCED_COLOR_2, 4: cv2.IMREAD_REDUCED_COLOR_4,
+                     8: cv2.IMREAD_REDUCED_COLOR_8}[reduce]
+            image = cv2.imdecode(buf, flags)
+        else:
+            image = cv2.imdecode(buf, cv2.IMREAD_UNCHANGED)
+    except cv2.error as e:  # e.g. OpenCV's own OPENCV_IO_MAX_IMAGE_PIXELS check
+        raise ImageDecodeError(f"unreadable image (OpenCV: {str(e).strip().splitlines()[-1][:120]})") from None
     if image is None or image.size == 0:
         raise ImageDecodeError("unreadable image (OpenCV cannot decode it)")
     return to_bgr8(image)

@@ -18,7 +18,7 @@ from gnv2.eval.plots import save_metric_plots
 from gnv2.runtime.loader import open_predictor
 from gnv2.runtime.nms import postprocess
 from gnv2.utils.boxes import scale_boxes
-from gnv2.utils.checks import check_count, check_device, check_fraction, check_out_dir
+from gnv2.utils.checks import MAX_BATCH, check_count, check_device, check_fraction, check_out_dir
 from gnv2.utils.defaults import load_defaults
 from gnv2.utils.errors import ConfigError
 
@@ -109,7 +109,7 @@ def validate_weights(weights, data, split="val", imgsz=None, batch=16, conf=None
     conf = check_fraction(recipe["conf"] if conf is None else conf, "conf")
     iou = check_fraction(recipe["iou"] if iou is None else iou, "iou")
     max_det = check_count(recipe["max_det"] if max_det is None else max_det, "max_det", 1)
-    batch, workers = check_count(batch, "batch", 1), check_count(workers, "workers", 0)
+    batch, workers = check_count(batch, "batch", 1, MAX_BATCH), check_count(workers, "workers", 0)
     out = check_out_dir(out) if (save_json or plots) else Path(out)
     device = torch.device(check_device(device) or ("cuda" if torch.cuda.is_available() else "cpu"))
     data_cfg = load_data_config(data)

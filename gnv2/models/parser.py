@@ -4,13 +4,16 @@ registered module to build itself (see ``registry``). Every error names the file
 from dataclasses import dataclass
 from pathlib import Path
 
-import yaml
 from torch import nn
 
 from gnv2.models.registry import Scale, get_module
 from gnv2.utils.errors import ConfigError
+from gnv2.utils.yaml_io import at, check_keys, expect, plain, read_mapping
 
 SECTIONS = ("backbone", "head")
+MODEL_KEYS = ("nc", "name", "scale", "scales", "depth_multiple", "width_multiple", *SECTIONS)
+MAX_REPEATS = 100  # a row's repeat count; the zoo's largest is 9 (times the depth multiple)
+MAX_CHANNELS = 16384  # any number in a row's arguments; the zoo's largest channel count is 1024
 
 
 @dataclass
@@ -27,26 +30,36 @@ class Row:
 
 
 def load_model_yaml(path):
-    """Read a model YAML; returns (config dict, rows with their line numbers)."""
+    """Read a model YAML (gnv2.utils.yaml_io); returns (config of plain dicts and lists, row line numbers).
+
+    Keys, ``nc``, the multipliers and the scales table are checked here, each error naming FILE:LINE."""
     path = Path(path)
-    try:
-        text = path.read_text()
-        cfg = yaml.safe_load(text)
-        node = yaml.compose(text)
-    except (OSError, yaml.YAMLError) as e:
-        raise ConfigError(f"{path}: cannot read model YAML: {e}") from None
-    if not isinstance(cfg, dict):
-        raise ConfigError(f"{path}: a model YAML must be a mapping with 'backbone' and 'head'")
-    return cfg, _row_lines(node)
+    cfg = read_mapping(path, "model YAML")
+    check_keys(cfg, MODEL_KEYS, "model YAML")
+    if "nc" in cfg and not 1 <= expect(cfg["nc"], int, "nc", at(cfg, "nc")) <= MAX_CHANNELS:
+        raise ConfigError(f"{at(cfg, 'nc')}: 'nc' must be from 1 to {MAX_CHANNELS}, got {cfg['nc']}")
+    for key in ("depth_multiple", "width_multiple"):
+        if key in cfg and not 0 < expect(cfg[key], float, key, at(cfg, key)) <= 16:
+            raise ConfigError(f"{at(cfg, key)}: {key!r} must be in (0, 16], got {cfg[key]}")
+    for key in ("name", "scale"):
+        if cfg.get(key) is not None:
+            expect(cfg[key], str, key, at(cfg, key))
+    if cfg.get("scales") is not None:
+        _check_scales(expect(cfg["scales"], dict, "scales", at(cfg, "scales")))
+    lines = {key: list(cfg[key].item_lines) for key in SECTIONS if getattr(cfg.get(key), "item_lines", None)}
+    return plain(cfg), lines
 
 
-def _row_lines(node):
-    lines = {}
-    if isinstance(node, yaml.MappingNode):
-        for key, value in node.value:
-            if key.value in SECTIONS and isinstance(value, yaml.SequenceNode):
-                lines[key.value] = [item.start_mark.line + 1 for item in value.value]
-    return lines
+def _check_scales(scales):
+    for letter, row in scales.items():
+        where = at(scales, letter)
+        if not (isinstance(row, list) and len(row) == 3):
+            raise ConfigError(f"{where}: scale {letter!r} must be [depth, width, max_channels], got {row!r}"[:300])
+        depth, width = (expect(v, float, k, where) for k, v in zip(("depth", "width"), row[:2]))
+        max_ch = expect(row[2], int, "max_channels", where)
+        if not (0 < depth <= 16 and 0 < width <= 16 and 1 <= max_ch <= MAX_CHANNELS):
+            raise ConfigError(f"{where}: scale {letter!r}: depth and width must be in (0, 16] and max_channels "
+                              f"in 1..{MAX_CHANNELS}, got {row}")
 
 
 def pick_scale(cfg, scale, source):
@@ -80,11 +93,26 @@ def read_rows(cfg, source, lines=None):
             frm, repeats, module, args = raw
             if not isinstance(module, str):
                 raise ConfigError(f"{where}: module name must be a string, got {module!r}")
-            if not isinstance(repeats, int) or repeats < 1:
-                raise ConfigError(f"{where}: repeats must be a positive integer, got {repeats!r}")
+            if not isinstance(repeats, int) or isinstance(repeats, bool) or not 1 <= repeats <= MAX_REPEATS:
+                raise ConfigError(f"{where}: repeats must be an integer from 1 to {MAX_REPEATS}, got {repeats!r}")
             _check_from(frm, len(rows), where)
+            _check_args(args, where)
             rows.append(Row(len(rows), section, line, frm, repeats, module, list(args or [])))
     return rows
+
+
+def _check_args(args, where):
+    """Arguments are a list of scalars (nested lists allowed); numbers beyond MAX_CHANNELS would allocate
+    gigabytes in a constructor before it could say no."""
+    if args is not None and not isinstance(args, list):
+        raise ConfigError(f"{where}: args must be a list, got {args!r}"[:300])
+    stack = list(args or [])
+    while stack:
+        a = stack.pop()
+        if isinstance(a, list):
+            stack += a
+        elif isinstance(a, dict) or (isinstance(a, (int, float)) and not abs(a) <= MAX_CHANNELS):
+            raise ConfigError(f"{where}: argument {a!r} is out of range (numbers up to {MAX_CHANNELS})"[:300])
 
 
 def _where(source, line, section, j, index):
@@ -136,6 +164,9 @@ def build_layers(rows, nc, scale, source):
             raise
         except Exception as e:  # a constructor rejecting its arguments is a config error
             raise ConfigError(f"{where}: cannot build {row.module} with args {row.args}: {e}") from None
+        if any(isinstance(c, int) and c < 1 for c in (c_out if isinstance(c_out, (list, tuple)) else [c_out])):
+            raise ConfigError(f"{where}: {row.module} with args {row.args} gives {c_out} output channels; "
+                              "a row needs at least 1")
         module.f, module.i, module.type = row.frm, row.index, row.module
         save.update(r % row.index for r in refs if r != -1)
         layers.append(module)

@@ -85,7 +85,7 @@ BAD = [
     ("rows:\n  - yolov8n\n  - {model: yolov5n, overrides: {data: x.yaml}}\n", "set by the grid runner"),
     ("rows:\n  - yolov8n\n  - {model: yolov8n}\n", "row 2, line 3: label 'yolov8n' is already used by row 1"),
     ("baseline: yolov8s\nrows: [yolov8n, yolov5n]\n", "baseline 'yolov8s' is not one of the rows"),
-    ("train: {epochs: many}\nrows: [yolov8n]\n", "epochs='many' is not a"),
+    ("train: {epochs: many}\nrows: [yolov8n]\n", "--epochs many: expected a whole number"),
     ("train: {imgsz: 100}\nrows: [yolov8n]\n", "imgsz must be a multiple of 32"),
     ("rows: [yolov8n]\ntables: []\n", "not both"),
     ("name: bad/name\nrows: [yolov8n]\n", "table 'name' must be"),

@@ -48,11 +48,11 @@ def test_list_of_folders_txt_list_and_names_mapping(layout, tmp_path):
 
 
 @pytest.mark.parametrize("text, message", [
-    ("path: .\ntrain: images/train\nval: images/nowhere\nnames: [a]\n", "line 3"),
+    ("path: .\ntrain: images/train\nval: images/nowhere\nnames: [a]\n", "data.yaml:3 "),
     ("path: .\ntrain: images/train\nnames:\n  0: a\n  2: b\n", "without gaps"),
-    ("path: .\ntrain: images/train\nnc: 3\nnames: [a, b]\n", "line 3: nc=3"),
+    ("path: .\ntrain: images/train\nnc: 3\nnames: [a, b]\n", "data.yaml:3: nc=3"),
     ("path: .\ntrain: images/train\n", "missing 'names'"),
-    ("path: missing_root\ntrain: images/train\nnames: [a]\n", "line 1"),
+    ("path: missing_root\ntrain: images/train\nnames: [a]\n", "data.yaml:1: "),
     ("train: [unclosed\n", "not valid YAML"),
 ])
 def test_bad_configs_name_file_and_line(layout, text, message):

@@ -64,5 +64,5 @@ def test_a_literal_parent_path_that_exists_wins(tmp_path):
 
 def test_neither_path_found_names_both(tmp_path):
     data = roboflow_export(tmp_path / "ds", ROBOFLOW_YAML.replace("../valid/images", "../validation/images"))
-    with pytest.raises(ConfigError, match=r"line 2 .*'\.\./validation/images' not found .*ds/validation/images"):
+    with pytest.raises(ConfigError, match=r"data.yaml:2 .*'\.\./validation/images' not found .*ds/validation/images"):
         load_data_config(data)

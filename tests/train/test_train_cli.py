@@ -22,7 +22,7 @@ def test_user_mistakes_are_one_line_errors(tmp_path, capsys, tiny_data):
     bad.write_text("epochs: 3\nlr: 0.1\n")
     assert main(["train", "--data", str(tiny_data), "--config", str(bad), "--out", str(tmp_path)]) == 2
     err = capsys.readouterr().err.strip()
-    assert err.count("\n") == 0 and "train.yaml line 2: unknown hyper-parameter 'lr'" in err
+    assert err.count("\n") == 0 and "train.yaml:2: unknown hyper-parameter 'lr'" in err
     assert main(["train"]) == 2
     assert "--data is required" in capsys.readouterr().err
     assert main(["val", "--weights", str(tmp_path / "missing.pt"), "--data", str(tiny_data)]) == 2

@@ -79,11 +79,11 @@ def test_non_finite_loss_names_the_batch_files(tiny_data, tmp_path, monkeypatch)
 def test_bad_hyper_parameters_are_config_errors(tiny_data, tmp_path):
     bad = tmp_path / "bad.yaml"
     bad.write_text("lr0: 0.02\nmomentun: 0.9\n")
-    with pytest.raises(ConfigError, match=r"bad.yaml line 2: unknown hyper-parameter 'momentun'"):
+    with pytest.raises(ConfigError, match=r"bad.yaml:2: unknown hyper-parameter 'momentun'"):
         train("yolov8n", tiny_data, config=bad, out=tmp_path)
     with pytest.raises(ConfigError, match="imgsz must be a multiple of 32"):
         train("yolov8n", tiny_data, imgsz=100, out=tmp_path)
-    with pytest.raises(ConfigError, match="epochs=.two. is not an int"):
+    with pytest.raises(ConfigError, match="--epochs two: expected a whole number from 1 to 1000000"):
         train("yolov8n", tiny_data, epochs="two", out=tmp_path)
 
 
