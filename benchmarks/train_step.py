@@ -2,7 +2,7 @@
 
 One step on a fixed batch: forward, loss (task-aligned assignment + CIoU + DFL), backward, gradient clip
 10, SGD step, EMA update; data loading excluded. Each measurement is a fresh process (gnv2's as `gnv2 train`
-starts: short OpenMP spin, freed memory kept for reuse, the start-up conv-kernel check on this model and batch; the reference's through
+starts: short OpenMP spin, freed memory kept for reuse, the conv kernels --conv-kernel names; the reference's through
 ../shared/bench/reference.sh, as its users run it), and the two alternate over ``--rounds`` rounds so that
 machine noise hits both alike. The ratio is the reference's median s/step over gnv2's (above 1: gnv2 is
 faster). Without --reference only gnv2 is timed and no ratio is printed.
@@ -55,7 +55,7 @@ def worker(a):
 
     from gnv2.models import build_model
     from gnv2.train.ema import ModelEMA
-    from gnv2.train.kernel_choice import apply_kernels, candidate_sets, choose_kernels
+    from gnv2.train.kernel_choice import apply_kernels, kernel_set
     from gnv2.train.loss import build_loss
     from gnv2.train.optim import build_optimizer
     from gnv2.utils.defaults import load_defaults
@@ -64,8 +64,7 @@ def worker(a):
     model = build_model(a.model, nc=a.nc).train()
     loss_fn = build_loss(model, load_defaults())
     images, targets = fixed_batch(a.batch, a.imgsz, a.nc)
-    names = candidate_sets(model, a.conv_kernel, "cpu")
-    choice, checked = (names[0], {}) if len(names) == 1 else choose_kernels(model, images, targets, loss_fn, names)
+    choice = kernel_set(a.conv_kernel, "cpu")
     apply_kernels(model, choice)
     optimizer = build_optimizer(model, "SGD", lr=0.01, momentum=0.937, weight_decay=5e-4)
     ema = ModelEMA(model)
@@ -81,7 +80,7 @@ def worker(a):
         if k >= a.warmup:
             times.append(time.perf_counter() - t)
     print(json.dumps({"impl": "gnv2", "model": a.model, "s_per_step": statistics.median(times),
-                      "conv_kernel": choice, "kernel_check_s": checked, "threads": torch.get_num_threads()}))
+                      "conv_kernel": choice, "threads": torch.get_num_threads()}))
 
 
 def run_json(cmd):
@@ -99,7 +98,7 @@ def main():
     ap.add_argument("--steps", type=int, default=5)
     ap.add_argument("--warmup", type=int, default=2)
     ap.add_argument("--rounds", type=int, default=3)
-    ap.add_argument("--conv-kernel", default="auto", help="gnv2's kernel policy (default: auto, as gnv2 train)")
+    ap.add_argument("--conv-kernel", default="direct", help="gnv2's conv kernels (default: direct, as gnv2 train)")
     ap.add_argument("--worker", action="store_true", help=argparse.SUPPRESS)
     ap.add_argument("--model", help=argparse.SUPPRESS)
     a = ap.parse_args()
@@ -119,7 +118,7 @@ def main():
             for impl, cmd in (jobs if r % 2 == 0 else jobs[::-1]):  # alternate who goes first
                 res = run_json(cmd)
                 seconds.setdefault((model, impl), []).append(res["s_per_step"])
-                extra = f" (conv_kernel {res['conv_kernel']}, check {res['kernel_check_s']})" if impl == "gnv2" else ""
+                extra = f" (conv_kernel {res['conv_kernel']})" if impl == "gnv2" else ""
                 print(f"round {r + 1}: {model:>8} {impl:>9} {res['s_per_step']:.3f} s/step{extra}", flush=True)
     print(f"\n{'model':>8} {'impl':>9} {'median s/step':>13} {'img/s':>6}  rounds")
     for (model, impl), ts in seconds.items():

@@ -13,8 +13,12 @@ M_TRIM_THRESHOLD, M_MMAP_MAX = -1, -4  # glibc mallopt parameters (malloc.h)
 
 
 def shorten_openmp_spin():
-    """Before torch loads (OpenMP reads it then), tell OpenMP to stop spinning early, for the Winograd
-    kernels (``gnv2.train.train_kernels``); a value the user set wins."""
+    """Before torch loads (OpenMP reads it then), tell OpenMP to stop spinning early; a value the user set wins.
+
+    Idle OpenMP threads that spin long after each parallel region take the cores from the dataloader
+    workers, from other jobs and from NNPACK's pool (``conv_kernel: winograd``). Measured on a busy 2-core
+    Xeon, yolov8n at 128 px with 2 workers and the default direct kernels, 3 runs of 3 epochs each: 1.6-8 s
+    an epoch at 10000 against 12-76 s at libgomp's default 300000. It changes no result, only who waits."""
     if "torch" not in sys.modules:
         os.environ.setdefault("GOMP_SPINCOUNT", "10000")
 
@@ -62,30 +66,36 @@ def train(model="yolov8n", data=None, config=None, resume=None, **overrides) -> 
     ``resume`` (True, a run folder or a last.pt) continues a stopped run with its saved config; only
     ``device`` and ``workers`` may be changed then.
     """
-    from gnv2.models.io import read_checkpoint
+    from gnv2.models.io import load_weights
     from gnv2.train.checkpoint import is_resumable
-    from gnv2.train.config import given_keys, resolve_config
+    from gnv2.train.config import RECORDS, given_keys, locate_recorded, resolve_config
+    from gnv2.train.resume_check import check_resume_state
     from gnv2.train.trainer import Trainer
     from gnv2.utils.errors import CheckpointError, UserError
 
     keep_freed_memory()
     if resume:
         path = find_resume_checkpoint(resume, overrides.get("out") or "runs/train")
-        ckpt = read_checkpoint(path)
+        built, ckpt = load_weights(path)  # the model its config builds, its 'model' checked against it
         if ckpt.get("finished"):
             raise CheckpointError(f"{path}: this run already finished ({ckpt.get('epoch')} epochs); nothing to resume "
                                   f"(to train on from its weights: --model {path})")
         if not is_resumable(ckpt):
             raise CheckpointError(f"{path}: holds weights but no training state to resume (optimizer, RNG, run "
                                   f"config); to train from its weights: --model {path}")
+        check_resume_state(ckpt, path, built)
         saved = dict(ckpt["config"])
+        located = locate_recorded(saved, path)  # its data as resolved at the start, else as typed from here
         model, data = saved.pop("model"), saved.pop("data")
+        saved = {k: v for k, v in saved.items() if k not in RECORDS}
         keep = {k: v for k, v in overrides.items() if k in ("device", "workers") and v is not None}
         cfg = resolve_config(**dict(saved, **keep))
-        return Trainer(model, data, cfg, resume_from=path).fit()
+        return Trainer(model, data, cfg, resume_from=path, located=located).fit()
     if data is None:
         raise UserError("train: no data given (a data.yaml path)")
     cfg = resolve_config(config, **overrides)
     if cfg["weights"] and not Path(cfg["weights"]).is_file():  # before any run folder is made
         raise CheckpointError(f"--weights {cfg['weights']}: file not found (a gnv2 or YOLOv8-reference .pt)")
+    if cfg["weights"]:
+        load_weights(cfg["weights"])  # read and checked (tensors against its config) before any run folder is made
     return Trainer(model, data, cfg, given=given_keys(config, **overrides)).fit()

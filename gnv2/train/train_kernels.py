@@ -11,37 +11,25 @@ Winograd rounds differently from direct convolution (relative error ~1e-4 on ran
 cuDNN's own Winograd training kernels make), so it is used only while training with gradients enabled:
 evaluation, validation, export and parity checks always run the direct kernel.
 
-NNPACK's thread pool and PyTorch's OpenMP pool share the cores. OpenMP threads that spin after each
-parallel region starve NNPACK's threads on a small machine, so the kernel only pays off when the
-OpenMP runtime was started with a short spin (``GOMP_SPINCOUNT`` <= 100000 or
-``OMP_WAIT_POLICY=passive``): ``gnv2 train`` and ``gnv2 ablate`` set ``GOMP_SPINCOUNT=10000`` before
-torch loads unless the variable is already set; ``winograd_pays_off()`` tells whether that holds.
+NNPACK's thread pool and PyTorch's OpenMP pool share the cores: OpenMP threads that spin after each
+parallel region starve NNPACK's threads on a small machine (``gnv2 train`` and ``gnv2 ablate`` start
+OpenMP with a short spin, ``GOMP_SPINCOUNT=10000``, for the dataloader workers' sake as well). Both fast
+sets are used only when a run names them (``conv_kernel``, see ``gnv2.train.kernel_choice``).
 
 Row depthwise convs (1 x k, the horizontal half of GhostNetV2's DFC attention) hit a slow oneDNN path
 for their weight gradient (here 35 ms where the input gradient takes 5 ms on an 8x72x80x80 map); the
 same gradient computed as the k x 1 conv of the transposed maps takes oneDNN's fast path. That is the
-same sum in another order, so it is used whenever the fast kernels are (not only with a short spin).
+same sum in another order (so other bits than the direct kernel's, as Winograd's), which is why it too
+is used only when named.
 """
-
-import os
 
 import torch
 from torch import nn
-
-SPIN_LIMIT = 100_000
 
 
 def winograd_available() -> bool:
     """True when this torch build has NNPACK (the call also initialises it)."""
     return bool(torch.backends.nnpack.is_available())
-
-
-def winograd_pays_off() -> bool:
-    """True when the OpenMP runtime was told to stop spinning early (see the module docstring)."""
-    if os.environ.get("OMP_WAIT_POLICY", "").lower() == "passive":
-        return True
-    spin = os.environ.get("GOMP_SPINCOUNT", "")
-    return spin.isdigit() and int(spin) <= SPIN_LIMIT
 
 
 def _nnpack_conv3x3(x, weight):

@@ -26,10 +26,11 @@ from gnv2.models.zoo import model_from_config
 from gnv2.runtime.loader import load_model
 from gnv2.train import checkpoint as ckpt_io
 from gnv2.train import ddp
+from gnv2.train.config import resolved_paths
 from gnv2.train.early_stop import EarlyStop
 from gnv2.train.ema import ModelEMA, unwrap
 from gnv2.train.loss import build_loss
-from gnv2.train.kernel_choice import apply_kernels, candidate_sets, choose_kernels, describe
+from gnv2.train.kernel_choice import apply_kernels, describe, kernel_set
 from gnv2.train.optim import (accumulation_steps, apply_warmup, auto_recipe, build_optimizer, build_scheduler,
                               lr_lambda, scaled_weight_decay, warmup_iters)
 from gnv2.train.records import LOSS_NAMES, RunFolder, epoch_row, next_run_dir
@@ -52,10 +53,20 @@ def init_seeds(seed: int, deterministic: bool):
         torch.backends.cudnn.benchmark = False
 
 
+def note_thread_change(threads):
+    """CPU kernels split their sums by the thread count, so a run resumed with another count than it trained
+    with is the same recipe but not the same bits as an uninterrupted one: say so, and how to match."""
+    if isinstance(threads, int) and threads != torch.get_num_threads():
+        tqdm.write(f"note: this run trained with {threads} CPU threads and resumes with {torch.get_num_threads()}; "
+                   f"its last bits will differ from an uninterrupted run's (OMP_NUM_THREADS={threads} matches it)")
+
+
 class Trainer:
-    def __init__(self, model, data, cfg: dict, resume_from=None, given=()):
+    def __init__(self, model, data, cfg: dict, resume_from=None, given=(), located=None):
         self.cfg = dict(cfg, model=model if isinstance(model, str) else getattr(model, "model_name", "model"),
                         data=str(data))
+        self.located = dict(located or {})  # a resumed run's recorded paths as found from here (locate_recorded)
+        self.resolved = resolved_paths(dict(self.cfg, **self.located))  # recorded beside the typed paths
         self.model_arg = model
         self.resume_from = resume_from
         self.given = set(given)  # keys the user set: optimizer auto leaves them as they are
@@ -69,11 +80,13 @@ class Trainer:
     def before_train(self):
         ddp.init_distributed(self.dist, self.device)
         init_seeds(self.cfg["seed"] + self.dist.rank, self.cfg["deterministic"])
-        data = load_data_config(self.cfg["data"])
+        data = load_data_config(self._path("data"))
         if not data.get("val"):
             raise ConfigError(f"{data.get('yaml_file', self.cfg['data'])}: no 'val' split to validate on")
         self.names = list(data["names"])
         resumed = read_checkpoint(self.resume_from) if self.resume_from else None
+        if resumed and self.dist.is_main:
+            note_thread_change(resumed["config"].get("threads"))
         model = self._build_model(resumed)
         self.loss_fn = build_loss(model, self.cfg).to(self.device)
         self._build_loaders(data)
@@ -92,6 +105,14 @@ class Trainer:
                                      self.cfg["epochs"])
         self.last_opt_step = self.start_epoch * self.nb + self.start_iter - 1
 
+    def _path(self, key):
+        """A recorded path as this run reads it: where a resumed run found it, else as typed."""
+        return self.located.get(key, self.cfg[key])
+
+    def _record(self, **extra) -> dict:
+        """What args.yaml and the checkpoints record: the settings, every path also resolved, the thread count."""
+        return dict(self.cfg, resolved=self.resolved, threads=torch.get_num_threads(), **extra)
+
     def _build_model(self, resumed):
         torch.manual_seed(self.cfg["seed"])  # same initial weights on every rank
         if resumed:
@@ -105,24 +126,17 @@ class Trainer:
         return model
 
     def _resolve_auto_settings(self, model):
-        """``optimizer: auto`` and ``conv_kernel: auto`` become what they chose, so that args.yaml, the
-        checkpoints and a resumed run hold the concrete settings; both are printed."""
+        """``optimizer: auto`` becomes what it chose, so that args.yaml, the checkpoints and a resumed run hold
+        the concrete settings; the conv kernels are the set the config names (a resumed run's recorded one),
+        never one picked by timing (gnv2.train.kernel_choice). Both are printed."""
         chosen, reason = auto_recipe(self.cfg, self.given, len(self.train_loader.dataset), len(self.names))
         self.cfg.update(chosen)
-        names = candidate_sets(model, self.cfg["conv_kernel"], self.device.type)
-        medians = {}
-        if len(names) > 1 and self.dist.is_main:
-            batch = self.train_loader.collate_fn(
-                [self.train_loader.dataset[i] for i in range(min(self.batch, len(self.train_loader.dataset)))])
-            images = batch["images"].to(self.device).float() / 255.0
-            best, medians = choose_kernels(model, images, batch["targets"].to(self.device), self.loss_fn, names)
-            names = [best]
-        self.cfg["conv_kernel"] = ddp.broadcast_object(names[0], self.dist)
+        self.cfg["conv_kernel"] = kernel_set(self.cfg["conv_kernel"], self.device.type)
         counts = apply_kernels(model, self.cfg["conv_kernel"])
         if self.dist.is_main:
             if reason:
                 tqdm.write(f"optimizer auto: {reason}")
-            tqdm.write(describe(self.cfg["conv_kernel"], medians, counts))
+            tqdm.write(describe(self.cfg["conv_kernel"], counts))
 
     def _open_run_folder(self, resumed):
         """Rank 0 picks the folder (a resumed run keeps its own) and tells the others."""
@@ -130,13 +144,13 @@ class Trainer:
         if run_dir is None and self.dist.is_main:
             run_dir = next_run_dir(self.cfg["out"], self.cfg["name"], self.cfg["exist_ok"])
         self.run = RunFolder(ddp.broadcast_object(str(run_dir), self.dist), enabled=self.dist.is_main)
-        self.run.write_args(self.cfg)
+        self.run.write_args(self._record())
 
     def _build_loaders(self, data):
         cfg, world = self.cfg, self.dist.world_size
         self.batch = max(cfg["batch"] // world, 1)
         workers = min(cfg["workers"], max((os.cpu_count() or 1) // world, 1))
-        common = dict(hyp=cfg, workers=workers, seed=cfg["seed"], cache_dir=cfg["cache_dir"], cache=cfg["cache"])
+        common = dict(hyp=cfg, workers=workers, seed=cfg["seed"], cache_dir=self._path("cache_dir"), cache=cfg["cache"])
         self.train_loader = build_dataloader(data["train"], self.names, cfg["imgsz"], self.batch, augment=True,
                                              shuffle=True, rank=self.dist.rank, world_size=world, **common)
         self.val_loader = None
@@ -307,7 +321,7 @@ class Trainer:
             return None
         ck = ckpt_io.build_checkpoint(self.ema.ema, model=unwrap(self.model), optimizer=self.optimizer,
                                       scheduler=self.scheduler, ema_updates=self.ema.updates, epoch=epoch,
-                                      iteration=iteration, best_fitness=self.best_fitness, config=self.cfg,
+                                      iteration=iteration, best_fitness=self.best_fitness, config=self._record(),
                                       metrics=metrics)
         ck.update(opt_steps=self.opt_steps, partial=partial, early_stop=self.early_stop.state(), conf=self.deploy_conf)
         ckpt_io.save_checkpoint(ck, self.run.last)
@@ -316,7 +330,7 @@ class Trainer:
     def after_train(self):
         if self.dist.is_main:
             if self.early_stop.record():
-                self.run.write_args(dict(self.cfg, stopped_early=self.early_stop.record()))
+                self.run.write_args(self._record(stopped_early=self.early_stop.record()))
             write_final_report(self.run, self.names, self.val_loader, self.cfg, self.device,
                                best=self.final_best, stopped_early=self.early_stop.record())
             for path in (self.run.best, self.run.last):

@@ -1,6 +1,6 @@
-"""The CPU conv kernels: Winograd computes one training step like the direct kernel (within a stated bound),
-and the start-up check (conv_kernel: auto) keeps the kernel set that is faster on the machine it runs on,
-printing both timings."""
+"""The CPU conv kernels: the set a run trains with is the one its config names (direct by default), a pure
+function of the setting and the device, never a timing; Winograd computes one training step like the direct
+kernel (within a stated bound)."""
 
 import subprocess
 import sys
@@ -11,9 +11,10 @@ import yaml
 
 from gnv2.models import build_model
 from gnv2.train import kernel_choice
-from gnv2.train.kernel_choice import MARGIN, apply_kernels, candidate_sets, choose_kernels, time_step
+from gnv2.train.config import CONV_KERNELS, resolve_config
+from gnv2.train.kernel_choice import KERNEL_SETS, apply_kernels, kernel_set
 from gnv2.train.loss import build_loss
-from gnv2.train.train_kernels import winograd_available
+from gnv2.train.train_kernels import row_depthwise_eligible, winograd_available, winograd_eligible
 from gnv2.utils.defaults import load_defaults
 from gnv2.utils.errors import ConfigError
 
@@ -62,70 +63,59 @@ def test_winograd_step_computes_the_direct_steps_loss_and_gradients_within_the_b
     assert again_loss == wino_loss and all(torch.equal(again[n], wino[n]) for n in wino)  # deterministic
 
 
-def test_the_check_keeps_direct_unless_another_set_is_clearly_faster(monkeypatch):
-    model, images, targets, loss_fn = tiny_problem()
-    before = {k: v.clone() for k, v in model.state_dict().items()}
-
-    def scripted(seconds):
-        def fake_step(m, *_):
-            fast = any(type(x).__name__ == "WinogradConv2d" for x in m.modules())
-            return seconds["winograd" if fast else "direct"]
-        return fake_step
-
-    for timings, expected in [({"direct": 1.0, "winograd": 0.8}, "winograd"),
-                              ({"direct": 1.0, "winograd": 1.0 - MARGIN / 2}, "direct"),  # a near tie
-                              ({"direct": 1.0, "winograd": 1.4}, "direct")]:
-        monkeypatch.setattr(kernel_choice, "time_step", scripted(timings))
-        best, timed = choose_kernels(model, images, targets, loss_fn, ["direct", "winograd"])
-        assert best == expected and timed == timings
-    assert all(torch.equal(v, before[k]) for k, v in model.state_dict().items())  # the check left no trace
-    assert all(type(m) is torch.nn.Conv2d for m in model.modules() if isinstance(m, torch.nn.Conv2d))
-
-
-def test_candidates_follow_the_setting_and_the_model():
-    v8 = build_model("yolov8n", nc=2)
-    ghost = build_model("gnv2", nc=2)  # GhostNetV2's DFC gate has 1xk depthwise convs
-    wino = ["winograd"] if winograd_available() else []
-    assert candidate_sets(v8, "auto", "cpu") == ["direct"] + wino
-    assert candidate_sets(ghost, "auto", "cpu") == ["direct", "row-depthwise"] + wino
-    assert candidate_sets(v8, "direct", "cpu") == ["direct"]
-    assert candidate_sets(v8, "auto", "cuda") == ["direct"]
+def test_the_set_is_the_one_named_on_the_cpu_and_direct_elsewhere():
+    assert tuple(KERNEL_SETS) == CONV_KERNELS  # the config's list (torch-free) and the kernels agree
+    assert load_defaults()["conv_kernel"] == "direct"
+    assert kernel_set("direct", "cpu") == "direct"
+    assert kernel_set("Row-Depthwise", "cpu") == "row-depthwise"
+    for name in CONV_KERNELS:
+        assert kernel_set(name, "cuda") == "direct"  # the fast sets are CPU kernels
     if winograd_available():
-        assert candidate_sets(v8, "winograd", "cpu") == ["winograd"]
+        assert kernel_set("winograd", "cpu") == "winograd"
+    with pytest.raises(ConfigError, match="'fft' is not supported"):
+        kernel_set("fft", "cpu")
+
+
+def test_winograd_without_nnpack_is_refused_not_replaced(monkeypatch):
+    monkeypatch.setattr(kernel_choice, "winograd_available", lambda: False)
+    with pytest.raises(ConfigError, match="winograd needs NNPACK"):
+        kernel_set("winograd", "cpu")
+
+
+def test_auto_and_unknown_names_are_config_errors():
+    with pytest.raises(ConfigError, match="auto .* was removed"):
+        resolve_config(conv_kernel="auto")
     with pytest.raises(ConfigError, match="conv_kernel"):
         from gnv2.train import train
         train("yolov8n", "unused.yaml", conv_kernel="fft")
 
 
-@needs_nnpack
-def test_start_up_check_keeps_the_set_that_is_faster_here(capsys):
-    """The real check on this machine, then an independent timing of both sets (more rounds, quickest step
-    of each): the kept set is never clearly slower than the other. Near ties may go either way."""
-    model, images, targets, loss_fn = tiny_problem(imgsz=160, batch=8)
-    best, timed = choose_kernels(model, images, targets, loss_fn, ["direct", "winograd"])
-    check = {}
-    for name in ["direct", "winograd"] * 5:
-        apply_kernels(model, name)
-        check.setdefault(name, []).append(time_step(model, images, loss_fn, targets))
-    independent = {n: min(ts) for n, ts in check.items()}
-    other = "winograd" if best == "direct" else "direct"
-    with capsys.disabled():
-        print(f"\nconv kernel check (s/step): {timed} -> {best}; independent check {independent}")
-    assert independent[best] <= 1.15 * independent[other]
+@pytest.mark.parametrize("model_name", ["yolov8n", "gnv2"])  # GhostNetV2's DFC gate has 1xk depthwise convs
+def test_each_set_switches_exactly_its_eligible_convs(model_name):
+    model = build_model(model_name, nc=2)
+    convs = [m for m in model.modules() if type(m) is torch.nn.Conv2d]
+    rows = sum(map(row_depthwise_eligible, convs))
+    wino = sum(map(winograd_eligible, convs)) if winograd_available() else 0
+    assert apply_kernels(model, "direct") == {"winograd": 0, "row_depthwise": 0}
+    assert apply_kernels(model, "row-depthwise") == {"winograd": 0, "row_depthwise": rows}
+    assert apply_kernels(model, "winograd") == {"winograd": wino, "row_depthwise": rows}
+    assert apply_kernels(model, "direct") == {"winograd": 0, "row_depthwise": 0}
+    assert all(type(m) is torch.nn.Conv2d for m in model.modules() if isinstance(m, torch.nn.Conv2d))
+    assert (rows > 0) == (model_name == "gnv2") and (wino > 0) == winograd_available()
 
 
-def test_train_prints_both_timings_and_records_the_choice(tiny_data, tmp_path):
+def test_train_prints_and_records_the_named_set(tiny_data, tmp_path):
+    """The CLI path: the set named on the command line is the one printed and recorded, with its count."""
+    name = "winograd" if winograd_available() else "row-depthwise"
     flags = [f"--{'' if v is True else 'no-' if v is False else ''}{k.replace('_', '-')}"
-             + ("" if isinstance(v, bool) else f"={v}") for k, v in dict(TINY, conv_kernel="auto").items()]
+             + ("" if isinstance(v, bool) else f"={v}") for k, v in dict(TINY, conv_kernel=name).items()]
     out = subprocess.run([sys.executable, "-m", "gnv2", "train", "--model", "yolov8n", "--data", str(tiny_data),
-                          "--out", str(tmp_path), "--name", "auto", *flags], capture_output=True, text=True,
+                          "--out", str(tmp_path), "--name", "named", *flags], capture_output=True, text=True,
                          timeout=600)
     assert out.returncode == 0, out.stderr[-2000:]
     line = next(x for x in (out.stderr + out.stdout).splitlines() if x.startswith("conv kernels: "))
-    chosen = yaml.safe_load((tmp_path / "auto" / "args.yaml").read_text())["conv_kernel"]
-    assert line.split(" -> ")[1].split()[0] == chosen
-    timed = dict(part.rsplit(" ", 2)[:2] for part in line[len("conv kernels: "):].split(" per step")[0].split(", "))
-    timed = {k: float(v) for k, v in timed.items()}
-    assert "direct" in timed and (len(timed) > 1) == winograd_available()
-    fastest = min(timed, key=timed.get)
-    assert chosen == (fastest if timed[fastest] <= (1 - MARGIN) * timed["direct"] else "direct")
+    model = build_model("yolov8n", nc=2)
+    counts = {k: v for k, v in apply_kernels(model, name).items() if v}
+    used = ", ".join(f"{k} {v}" for k, v in counts.items()) or "none switched"
+    assert line == f"conv kernels: {name} (convs: {used})"
+    assert yaml.safe_load((tmp_path / "named" / "args.yaml").read_text())["conv_kernel"] == name

@@ -23,9 +23,9 @@ sync_bn: false         # convert BatchNorm to SyncBatchNorm under DDP
 amp: true              # mixed precision (CUDA only)
 channels_last: true    # channels_last memory format (CUDA only)
 cache: auto            # decoded training/val images in RAM: auto = when they take <= 1/4 of available memory; ram; none
-conv_kernel: auto      # CPU training convs: direct (oneDNN); row-depthwise (1xk depthwise weight gradient through the
-                       # transposed problem); winograd (that, plus 3x3 stride-1 convs through NNPACK); auto = time a
-                       # few real steps of each on this machine, model and batch at start and keep the fastest
+conv_kernel: direct    # CPU training convs: direct (oneDNN; the same bits every run); row-depthwise (1xk depthwise weight
+                       # gradient through the transposed problem); winograd (that, plus 3x3 stride-1 convs through
+                       # NNPACK); the fast two only when named here: never chosen by timing, a resumed run keeps its own
 
 # --- optimisation ---
 optimizer: auto        # SGD (momentum, Nesterov), AdamW, or auto: by the run's length (nominal steps =
