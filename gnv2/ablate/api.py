@@ -2,15 +2,16 @@
 
 from pathlib import Path
 
-import yaml
-
 from gnv2.ablate.grid import check_settings, load_grid
 from gnv2.ablate.plan import expand, layout_json, parse_shard, select_shard, shard_from_env
 from gnv2.ablate.report import write_report
 from gnv2.ablate.runner import GridRunner, write_layout
 from gnv2.ablate.state import read_row
 from gnv2.datasets import load_data_config
+from gnv2.utils.checks import check_out_dir
 from gnv2.utils.errors import UserError
+from gnv2.utils.fileio import make_dirs
+from gnv2.utils.yaml_io import parse_yaml, plain
 
 PAPER_NAMES = ("person", "cow")  # the paper's classes: what --profile-only assumes without --data
 
@@ -26,7 +27,9 @@ def parse_sets(pairs) -> dict:
         key, sep, value = str(pair).partition("=")
         if not sep or not key.strip():
             raise UserError(f"--set expects KEY=VALUE, got {pair!r}")
-        out[key.strip()] = yaml.safe_load(value) if value.strip() else None
+        if not value.strip():  # "the default" without a word otherwise (gnv2 train epochs= is refused too)
+            raise UserError(f"--set {key.strip()}= has no value; write {key.strip()}=VALUE or leave it out")
+        out[key.strip()] = plain(parse_yaml(value, f"--set {key.strip()}"))
     return check_settings(out, "--set")
 
 
@@ -60,7 +63,7 @@ def ablate(grid, data=None, out=None, epochs=None, imgsz=None, device=None, batc
     if list_only:
         return {"out": out, "shard": which, "runs": select_shard(runs, which),
                 "status": {r.run_id: read_row(out / r.run_id).get("status", "pending") for r in runs}}
-    out.mkdir(parents=True, exist_ok=True)
+    make_dirs(check_out_dir(out))  # a file in the way or a read-only folder: one line, before any row runs
     write_layout(out, layout_json(layout, seeds, nc, names))
     mine = select_shard(runs, which)
     if which:

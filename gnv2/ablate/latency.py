@@ -19,7 +19,7 @@ from gnv2.ablate.runner import _one_line
 from gnv2.ablate.state import LATENCY_FILE, read_latency, read_row
 from gnv2.export.bench import latency_setup, onnx_latency
 from gnv2.runtime.loader import load_model
-from gnv2.utils.fileio import atomic_write_text
+from gnv2.utils.fileio import atomic_write_text, make_dirs
 
 FORMATS = ("onnx", "onnx-int8")
 
@@ -98,7 +98,7 @@ def measure_latency(folders, out, int8=False, rounds=20, warmup=3, threads=None,
     for run_id, row in result["rows"].items():
         if "error" in row:
             log(f"latency: {run_id}: {row['error']}")
-    Path(out).mkdir(parents=True, exist_ok=True)
+    make_dirs(out)
     atomic_write_text(Path(out) / LATENCY_FILE, json.dumps(result, indent=1) + "\n")
     return result
 

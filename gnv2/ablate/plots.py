@@ -5,17 +5,20 @@ Figures are built on matplotlib's object API with the Agg canvas, so no global p
 Each function returns what it drew, which lets a test check the picture against the numbers.
 """
 
-from pathlib import Path
+import io
 
 from matplotlib.backends.backend_agg import FigureCanvasAgg
 from matplotlib.figure import Figure
 from matplotlib.ticker import MaxNLocator
 
+from gnv2.utils.fileio import atomic_write_bytes
+
 
 def _save(fig, path):
     FigureCanvasAgg(fig)
-    Path(path).parent.mkdir(parents=True, exist_ok=True)
-    fig.savefig(path, dpi=110, bbox_inches="tight")
+    buf = io.BytesIO()
+    fig.savefig(buf, format="png", dpi=110, bbox_inches="tight")
+    atomic_write_bytes(path, buf.getvalue())
 
 
 def plot_curves(title, series, path) -> dict:

@@ -22,7 +22,7 @@ from gnv2.ablate.state import GRID_FILE, read_latency, read_row
 from gnv2.ablate.tables import COLUMNS, LATENCY_KEYS, METRIC_KEYS, delta_table, latency_note, latency_values
 from gnv2.train.config import resolve_config
 from gnv2.utils.errors import ConfigError, UserError
-from gnv2.utils.fileio import atomic_write_text
+from gnv2.utils.fileio import atomic_write_text, make_dirs
 
 STATUS_RANK = {"done": 5, "failed": 4, "running": 3, "interrupted": 2, "profiled": 1}
 CSV_FIELDS = ["table", "label", "model", "seed", "run_id", "status", "baseline", "params", "gflops", "size_mb",
@@ -265,7 +265,7 @@ def tradeoff_points(layout, recs) -> list:
 def write_report(folders, out) -> dict:
     """Write the six report files into ``out`` from ``folders``; returns paths and what was drawn."""
     out = Path(out)
-    out.mkdir(parents=True, exist_ok=True)
+    make_dirs(out)
     lock = RowLock(out / "_report.lock", stale_after=120.0, heartbeat=0)
     if not lock.wait(timeout=300):
         raise UserError(f"{lock.path} is held by {read_holder(lock.path)}; remove it if that process is gone")

@@ -166,7 +166,7 @@ class GridRunner:
             raise
         except Exception as e:  # noqa: BLE001 - the row is recorded, the grid goes on
             state.update(status="failed", error=_one_line(e))
-            (row_dir / "error.txt").write_text(traceback.format_exc())
+            atomic_write_text(row_dir / "error.txt", traceback.format_exc())
             log_attempt(row_dir, f"failed {state['error']}")
             self.log(f"  failed: {state['error']}")
         write_row(row_dir, state)

@@ -10,6 +10,7 @@ import time
 from pathlib import Path
 
 from gnv2.ablate.lock import HOST
+from gnv2.utils.errors import WriteError
 from gnv2.utils.fileio import atomic_write_text
 
 ROW_FILE = "row.json"
@@ -43,8 +44,12 @@ def log_attempt(row_dir: Path, event: str):
     """One line per event ('train fresh', 'train resume', 'done', 'failed ...'); O_APPEND lines do not interleave."""
     stamp = time.strftime("%Y-%m-%dT%H:%M:%S")
     line = f"{stamp} host={HOST} pid={os.getpid()} {event}\n"
-    with open(Path(row_dir) / "attempts.log", "a") as f:
-        f.write(line)
+    path = Path(row_dir) / "attempts.log"
+    try:
+        with open(path, "a") as f:
+            f.write(line)
+    except OSError as e:  # a full disk mid-grid: one line naming the log, not a traceback
+        raise WriteError(path, e) from None
 
 
 def read_latency(folder: Path) -> dict:

@@ -13,9 +13,9 @@ def add_arguments(p):
 
 def run(args):
     from gnv2.models.io import convert_weights
-    from gnv2.utils.checks import check_out_file
+    from gnv2.utils.checks import check_out_file, check_out_not_in_sources
 
-    out = check_out_file(args.out)
+    out = check_out_not_in_sources(check_out_file(args.out), [args.weights])
     model, ckpt = convert_weights(args.weights, out)
     source = "reference checkpoint" if ckpt.get("converted_from") == "reference" else "gnv2 weights"
     print(f"{args.weights} ({source}): {model.model_name}, {model.nc} classes ({', '.join(model.names[:5])}"

@@ -12,6 +12,7 @@ from gnv2.datasets.check import check_samples
 from gnv2.datasets.config import load_data_config
 from gnv2.datasets.imageio import read_image
 from gnv2.datasets.yolo_writer import LOG, Record, find_image
+from gnv2.utils.checks import check_out_file, check_out_not_in_sources
 from gnv2.utils.errors import ConfigError, DataError
 from gnv2.utils.fileio import atomic_write_text
 
@@ -136,5 +137,6 @@ def write_coco_json(data, out, split="val", workers=None) -> Path:
     out = Path(out)
     if out.suffix.lower() != ".json":
         out = out / f"instances_{split}.json"
+    check_out_not_in_sources(check_out_file(out), [data])  # writable, and never over the data file itself
     atomic_write_text(out, json.dumps(yolo_to_coco(data, split, workers)))
     return out

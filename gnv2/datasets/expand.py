@@ -10,7 +10,6 @@ train output, which is enough to regenerate it.
 
 import csv
 import io
-import shutil
 from concurrent.futures import ThreadPoolExecutor
 from pathlib import Path
 
@@ -25,7 +24,7 @@ from gnv2.datasets.labels import format_label_lines, pixel_to_normalized
 from gnv2.datasets.yolo_writer import LOG, data_yaml_text, holdout, require_empty_out
 from gnv2.utils.checks import check_count
 from gnv2.utils.errors import UserError
-from gnv2.utils.fileio import atomic_write_text
+from gnv2.utils.fileio import atomic_copy, atomic_write_bytes, atomic_write_text, output_stems
 
 
 def split_sources(cfg, val_fraction, seed):
@@ -57,23 +56,13 @@ def plan_outputs(n_sources: int, factor: int, seed: int):
     return plan
 
 
-def _unique_stems(paths):
-    """Output stems: the file stem, prefixed by the parent folder when two sources share a stem."""
-    stems = [Path(p).stem for p in paths]
-    counts = {s: stems.count(s) for s in set(stems)}
-    return [f"{Path(p).parent.name}_{s}" if counts[s] > 1 else s for p, s in zip(paths, stems)]
-
-
 def _copy_split(images, out: Path, split: str):
     """Copy images and their labels byte for byte (a background image gets no label file, as before)."""
-    for image, stem in zip(images, _unique_stems(images)):
-        dst = out / "images" / split / f"{stem}{image.suffix}"
-        dst.parent.mkdir(parents=True, exist_ok=True)
-        shutil.copyfile(image, dst)
+    for image, stem in zip(images, output_stems(images)):
+        atomic_copy(image, out / "images" / split / f"{stem}{image.suffix}")
         label = label_path_for(image)
         if label.is_file():
-            (out / "labels" / split).mkdir(parents=True, exist_ok=True)
-            shutil.copyfile(label, out / "labels" / split / f"{stem}.txt")
+            atomic_copy(label, out / "labels" / split / f"{stem}.txt")
 
 
 def _write_output(record, stem, op, op_seed, out, min_visibility):
@@ -83,16 +72,16 @@ def _write_output(record, stem, op, op_seed, out, min_visibility):
     image_dst = out / "images" / "train" / f"{name}{src.suffix}"
     label_dst = out / "labels" / "train" / f"{name}.txt"
     if op == "original":
-        shutil.copyfile(src, image_dst)
+        atomic_copy(src, image_dst)
         classes, boxes = record.rows[:, 0], record.rows[:, 1:]
     else:
         image = read_image(src)
         h, w = image.shape[:2]
         px = record.rows[:, 1:] * np.array([w, h, w, h], np.float32)
         image, px, classes = apply_offline_op(op, image, px, record.rows[:, 0], op_seed, min_visibility)
-        image_dst.write_bytes(encode_image(image, src.suffix if src.suffix.lower() == ".png" else ".jpg"))
+        atomic_write_bytes(image_dst, encode_image(image, src.suffix if src.suffix.lower() == ".png" else ".jpg"))
         boxes = pixel_to_normalized(px, image.shape[1], image.shape[0])
-    label_dst.write_text(format_label_lines(classes, boxes))
+    atomic_write_text(label_dst, format_label_lines(classes, boxes))
     return image_dst.relative_to(out).as_posix()
 
 
@@ -104,16 +93,16 @@ def expand_dataset(data, out, factor: int = 5, seed: int = 0, val_fraction=None,
     check_count(workers, "workers", 0)
     cfg = load_data_config(data)
     out = Path(out)
-    require_empty_out(out)
+    images = [*cfg["train"], *(cfg["val"] or []), *(cfg.get("test") or [])]
+    require_empty_out(out, sources={cfg["path"], *(Path(p).parent for p in images), *(label_path_for(p).parent
+                                                                                         for p in images)})
     train, val = split_sources(cfg, val_fraction, seed)
     records = check_samples(train, cfg["nc"], desc="checking train")
     bad = [r for r in records if not r.ok]
     for r in bad:
         LOG.warning("skipping %s: %s", r.image, r.problems[0])
     records = [r for r in records if r.ok]
-    stems = _unique_stems([Path(r.image) for r in records])
-    for sub in ("images", "labels"):
-        (out / sub / "train").mkdir(parents=True, exist_ok=True)
+    stems = output_stems([Path(r.image) for r in records])
     plan = plan_outputs(len(records), factor, seed)
 
     def run(step):

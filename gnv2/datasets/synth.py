@@ -19,6 +19,8 @@ from gnv2.datasets.imageio import encode_image
 from gnv2.datasets.labels import format_label_lines, pixel_to_normalized
 from gnv2.datasets.synth_objects import draw_cow, draw_person, mask_box
 from gnv2.datasets.yolo_writer import holdout, require_empty_out
+from gnv2.utils.checks import check_out_dir
+from gnv2.utils.fileio import atomic_write_bytes, atomic_write_text, make_dirs
 from gnv2.utils.errors import UserError
 
 NAMES = ("person", "cow")
@@ -210,7 +212,7 @@ def _data_yaml(val: bool) -> str:
 
 def _prepare_out(out: Path):
     """Refuse to write into a folder that holds something other than an earlier synthetic set."""
-    yaml_file = out / "data.yaml"
+    yaml_file = check_out_dir(out) / "data.yaml"  # writable (probed), not a file
     if not (yaml_file.is_file() and yaml_file.read_text().startswith(MARKER)):
         require_empty_out(out, "folder is not empty and is not a gnv2 synthetic dataset")
     else:
@@ -228,17 +230,17 @@ def generate(out_dir, n: int = 500, imgsz: int = 320, seed: int = 0, val_fractio
     _prepare_out(out)
     val = holdout(n, val_fraction, seed)
     for split in ("train", "val"):
-        (out / "images" / split).mkdir(parents=True, exist_ok=True)
-        (out / "labels" / split).mkdir(parents=True, exist_ok=True)
+        make_dirs(out / "images" / split)
+        make_dirs(out / "labels" / split)
 
     def write(i):
         img, classes, boxes = render_scene(seed, i, imgsz)
         split = "val" if i in val else "train"
-        (out / "images" / split / f"{i:05d}.jpg").write_bytes(encode_image(img, ".jpg", quality=90))
+        atomic_write_bytes(out / "images" / split / f"{i:05d}.jpg", encode_image(img, ".jpg", quality=90))
         text = format_label_lines(classes, pixel_to_normalized(boxes, imgsz, imgsz))
-        (out / "labels" / split / f"{i:05d}.txt").write_text(text)
+        atomic_write_text(out / "labels" / split / f"{i:05d}.txt", text)
 
     with ThreadPoolExecutor(max(1, workers)) as pool:
         list(tqdm(pool.map(write, range(n)), total=n, desc="synth", leave=False, disable=n < 200))
-    (out / "data.yaml").write_text(_data_yaml(bool(val)))
+    atomic_write_text(out / "data.yaml", _data_yaml(bool(val)))
     return out / "data.yaml"

@@ -5,7 +5,6 @@ file it came from, and counted in the summary: never silently lost.
 """
 
 import logging
-import shutil
 from dataclasses import dataclass
 from pathlib import Path
 from typing import List, Optional, Union
@@ -14,9 +13,9 @@ import numpy as np
 
 from gnv2.datasets.labels import format_label_lines, pixel_to_normalized
 from gnv2.utils.boxes import clip_boxes
-from gnv2.utils.checks import check_out_dir
+from gnv2.utils.checks import check_out_dir, check_out_not_in_sources
 from gnv2.utils.errors import DataError, UserError
-from gnv2.utils.fileio import atomic_write_text
+from gnv2.utils.fileio import atomic_copy, atomic_write_bytes, atomic_write_text
 
 LOG = logging.getLogger("gnv2.datasets")
 
@@ -45,11 +44,14 @@ def clean_boxes(record: Record):
     return b[keep], [lab for lab, k in zip(record.labels, keep) if k], int((~keep).sum())
 
 
-def require_empty_out(out: Path, why="output folder is not empty"):
-    """Refuse a non-empty ``out``: a dataset written over old files would mix with them unnoticed."""
+def require_empty_out(out: Path, why="output folder is not empty", sources=()):
+    """Refuse a non-empty ``out``, an unwritable one, or one that is or lies inside a source folder
+    (``sources``): a dataset written over old files, or into its own inputs, would mix with them unnoticed."""
     out = check_out_dir(out)
+    check_out_not_in_sources(out, sources)
     if out.exists() and any(out.iterdir()):
         raise UserError(f"{out}: {why}; choose a new --out")
+    return out
 
 
 def holdout(n: int, fraction: float, seed: int) -> set:
@@ -97,7 +99,7 @@ def write_yolo_dataset(records, names, out, val_fraction=0.2, seed=0) -> dict:
     if not records:
         raise DataError("nothing to convert: no annotated images were found")
     out = Path(out)
-    require_empty_out(out)
+    require_empty_out(out, sources={Path(r.source).parent for r in records if not isinstance(r.source, bytes)})
     index = {n: i for i, n in enumerate(names)}
     assign_splits(records, val_fraction, seed)
     taken, n_boxes, n_dropped = {}, 0, 0
@@ -106,16 +108,13 @@ def write_yolo_dataset(records, names, out, val_fraction=0.2, seed=0) -> dict:
         n_dropped += dropped
         name = _unique_name(r.file_name, taken.setdefault(r.split, set()))
         image_path = out / "images" / r.split / name
-        image_path.parent.mkdir(parents=True, exist_ok=True)
         if isinstance(r.source, bytes):
-            image_path.write_bytes(r.source)
+            atomic_write_bytes(image_path, r.source)
         else:
-            shutil.copyfile(r.source, image_path)
+            atomic_copy(r.source, image_path)
         classes = [index[lab] for lab in labels]
         text = format_label_lines(classes, pixel_to_normalized(boxes, r.width, r.height))
-        label_path = out / "labels" / r.split / (Path(name).stem + ".txt")
-        label_path.parent.mkdir(parents=True, exist_ok=True)
-        label_path.write_text(text)
+        atomic_write_text(out / "labels" / r.split / (Path(name).stem + ".txt"), text)
         n_boxes += len(classes)
     splits = sorted({r.split for r in records})
     yaml_file = out / "data.yaml"

@@ -15,7 +15,8 @@ from gnv2.export.parity import FP32_TOL, ParityError, check_parity
 from gnv2.runtime.detector import default_conf
 from gnv2.runtime.loader import load_model
 from gnv2.runtime.metadata import sidecar_path
-from gnv2.utils.checks import check_count, check_fraction, check_imgsz, check_out_file
+from gnv2.utils.checks import (MAX_BATCH, check_count, check_fraction, check_imgsz, check_out_file,
+                               check_out_not_in_sources)
 from gnv2.utils.errors import UserError
 
 FORMATS = ("onnx", "onnx-opencv", "onnx-fp16", "onnx-int8", "engine")
@@ -43,7 +44,7 @@ def export(model, format="onnx", imgsz=None, batch=1, dynamic=False, opset=17, n
     """
     if format not in FORMATS:
         raise UserError(f"--format {format!r}: choose one of {', '.join(FORMATS)}")
-    batch = check_count(batch, "batch", 1)
+    batch = check_count(batch, "batch", 1, MAX_BATCH)
     if nms:
         conf = None if conf is None else check_fraction(conf, "conf")
         iou, max_det = check_fraction(iou, "iou"), check_count(max_det, "max_det", 1)
@@ -52,6 +53,8 @@ def export(model, format="onnx", imgsz=None, batch=1, dynamic=False, opset=17, n
     if str(int8_weights) not in WEIGHT_BITS:
         raise UserError(f"--int8-weights {int8_weights!r}: choose one of {', '.join(WEIGHT_BITS)}")
     out = None if out is None else check_out_file(out)
+    if out is not None and isinstance(model, (str, Path)):
+        check_out_not_in_sources(out, [model])  # `--out W.pt` would replace the weights being exported
     if format == "engine":
         from gnv2.runtime.engine import require_tensorrt
 

@@ -40,7 +40,7 @@ def _make_calibrator(trt, frames, imgsz, cache_path):
             return Path(cache_path).read_bytes() if Path(cache_path).is_file() else None
 
         def write_calibration_cache(self, cache):
-            Path(cache_path).write_bytes(bytes(cache))
+            atomic_write_bytes(cache_path, bytes(cache))
 
     return LetterboxEntropyCalibrator()
 

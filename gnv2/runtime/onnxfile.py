@@ -32,6 +32,6 @@ def load_onnx_proto(path, load_weights=True):
 
 
 def write_onnx(proto, out):
-    """Serialise ``proto`` to ``out`` atomically (a crash never leaves half a model behind)."""
-    Path(out).parent.mkdir(parents=True, exist_ok=True)
+    """Serialise ``proto`` to ``out`` atomically (a crash never leaves half a model behind); the weights
+    are inside the one file (gnv2 writes no external-data ONNX: its models are far below protobuf's 2 GB)."""
     atomic_write_bytes(out, proto.SerializeToString())

@@ -3,23 +3,30 @@
 Each image gets an annotated copy and a JSON file of its detections (frame pixels); a video gets an
 annotated video and one JSON file with the detections of every frame; a live source (camera, URL,
 GStreamer pipeline: ``sources``) an annotated video and a JSON-lines file, a line per frame as it comes.
+
+Nothing is ever written into or over the inputs (``--out`` may not be, or lie inside, the source
+folder). Images and JSON are encoded in memory and written atomically, so a kill leaves no half file
+under its final name; the video is written as ``<stem>.part.mp4`` and renamed when it is closed; the
+JSON-lines file is flushed per record. OpenCV never gets a path to write images to (encode + Python
+I/O), so a file name that is not valid UTF-8 cannot crash it: its bytes are written as ``%XX``.
 """
 
 import json
 import logging
+import os
 from pathlib import Path
 
 import cv2
 import numpy as np
 from tqdm import tqdm
 
-from gnv2.datasets.imageio import ImageDecodeError, read_image
+from gnv2.datasets.imageio import ImageDecodeError, encode_image, read_image
 from gnv2.runtime.detector import Detector
 from gnv2.runtime.features import KeypointFilter, draw_keypoints, shade_mask
 from gnv2.runtime.sources import FrameReader
-from gnv2.utils.checks import check_count, check_out_dir
-from gnv2.utils.errors import DataError
-from gnv2.utils.fileio import atomic_write_text
+from gnv2.utils.checks import check_count, check_out_dir, check_out_not_in_sources
+from gnv2.utils.errors import DataError, UserError, WriteError
+from gnv2.utils.fileio import atomic_write_bytes, atomic_write_text, make_dirs, output_stems, safe_name
 
 LOG = logging.getLogger("gnv2.runtime")
 
@@ -37,15 +44,19 @@ def annotate(frame, detections, features=None):
     thick = max(1, round(sum(img.shape[:2]) / 600))
     for box, score, cls in zip(detections.boxes, detections.scores, detections.classes):
         x1, y1, x2, y2 = (int(round(v)) for v in box)
-        c = colour(cls)
-        cv2.rectangle(img, (x1, y1), (x2, y2), c, thick, cv2.LINE_AA)
-        label = f"{detections.names[int(cls)]} {score:.2f}"
-        (tw, th), base = cv2.getTextSize(label, cv2.FONT_HERSHEY_SIMPLEX, 0.4 * thick, max(1, thick - 1))
-        top = max(y1 - th - base, 0)
-        cv2.rectangle(img, (x1, top), (x1 + tw, top + th + base), c, -1)
-        cv2.putText(img, label, (x1, top + th), cv2.FONT_HERSHEY_SIMPLEX, 0.4 * thick, (0, 0, 0),
-                    max(1, thick - 1), cv2.LINE_AA)
+        cv2.rectangle(img, (x1, y1), (x2, y2), colour(cls), thick, cv2.LINE_AA)
+        draw_label(img, (x1, y1), f"{detections.names[int(cls)]} {score:.2f}", colour(cls), thick)
     return img if features is None else draw_keypoints(img, features)
+
+
+def draw_label(img, corner, label, c, thick):
+    """``label`` in black on a ``c`` box just above the (x1, y1) ``corner`` of a box (inside the frame)."""
+    x1, y1 = corner
+    (tw, th), base = cv2.getTextSize(label, cv2.FONT_HERSHEY_SIMPLEX, 0.4 * thick, max(1, thick - 1))
+    top = max(y1 - th - base, 0)
+    cv2.rectangle(img, (x1, top), (x1 + tw, top + th + base), c, -1)
+    cv2.putText(img, label, (x1, top + th), cv2.FONT_HERSHEY_SIMPLEX, 0.4 * thick, (0, 0, 0),
+                max(1, thick - 1), cv2.LINE_AA)
 
 
 def detections_record(name, shape, detections, features=None):
@@ -54,13 +65,14 @@ def detections_record(name, shape, detections, features=None):
     return record if features is None else dict(record, features=features.to_record())
 
 
-def predict_images(detector, paths, out, skip_unreadable=False, features=None):
-    """Annotated image + ``<stem>.json`` per path into ``out``; returns the records.
+def predict_images(detector, paths, out, skip_unreadable=False, features=None, root=None):
+    """Annotated image + ``<stem>.json`` per path into ``out`` (names: ``output_stems``); the records.
 
     With ``skip_unreadable`` (a folder of frames) a frame that cannot be decoded is skipped with one
     warning line, as training and validation skip it; a single image that cannot be read is an error.
     """
     records = []
+    stems = dict(zip(paths, output_stems(paths, root)))
     for path in tqdm(paths, desc="predict", leave=False, disable=len(paths) < 2):
         try:
             frame = read_image(path)
@@ -71,10 +83,9 @@ def predict_images(detector, paths, out, skip_unreadable=False, features=None):
             continue
         dets = detector(frame)
         split = features(frame, dets) if features else None
-        out.mkdir(parents=True, exist_ok=True)
-        cv2.imwrite(str(out / f"{path.stem}.jpg"), annotate(frame, dets, split))
-        record = detections_record(path.name, frame.shape, dets, split)
-        atomic_write_text(out / f"{path.stem}.json", json.dumps(record, indent=1) + "\n")
+        atomic_write_bytes(out / f"{stems[path]}.jpg", encode_image(annotate(frame, dets, split)))
+        record = detections_record(safe_name(path.name), frame.shape, dets, split)
+        atomic_write_text(out / f"{stems[path]}.json", json.dumps(record, indent=1) + "\n")
         records.append(record)
     if not records:
         raise DataError(f"none of the {len(paths)} image(s) could be read (warnings above)")
@@ -95,14 +106,24 @@ class JsonLines:
     a kill, a power cut) leaves a file whose every line is a finished frame."""
 
     def __init__(self, path):
-        self.file = open(path, "w")
+        self.path = path
+        try:
+            self.file = open(path, "w", encoding="utf-8")
+        except OSError as e:
+            raise WriteError(path, e) from None
 
     def add(self, record):
-        self.file.write(json.dumps(record) + "\n")
-        self.file.flush()
+        try:
+            self.file.write(json.dumps(record) + "\n")
+            self.file.flush()
+        except OSError as e:
+            raise WriteError(self.path, e) from None
 
     def close(self):
-        self.file.close()
+        try:
+            self.file.close()
+        except OSError as e:
+            raise WriteError(self.path, e) from None
 
 
 class JsonList:
@@ -118,6 +139,45 @@ class JsonList:
         atomic_write_text(self.path, json.dumps(self.records, indent=1) + "\n")
 
 
+class VideoFile:
+    """An annotated video written as ``<stem>.part.mp4`` (OpenCV picks the container by the suffix) and
+    renamed to ``<stem>.mp4`` on close once its frame count reads back whole: a kill or a full disk
+    leaves the ``.part`` file, never a cut video under the final name."""
+
+    def __init__(self, path, fps):
+        self.path, self.part, self.fps = path, path.with_name(f"{path.stem}.part{path.suffix}"), fps
+        self.writer, self.frames = None, 0
+        try:
+            os.fsencode(self.part).decode("utf-8")
+        except UnicodeDecodeError:
+            raise UserError(f"--out {safe_name(path.parent)}: OpenCV's video writer cannot take a folder whose "
+                            "name is not valid UTF-8; choose another --out") from None
+
+    def write(self, image):
+        if self.writer is None:
+            h, w = image.shape[:2]
+            self.writer = cv2.VideoWriter(str(self.part), cv2.VideoWriter_fourcc(*"mp4v"), self.fps, (w, h))
+            if not self.writer.isOpened():
+                raise WriteError(self.path, "OpenCV's video writer cannot open it (no mp4v encoder?)")
+        self.writer.write(image)
+        self.frames += 1
+
+    def close(self):
+        if self.writer is None:
+            return
+        self.writer.release()
+        check = cv2.VideoCapture(str(self.part))
+        frames = int(check.get(cv2.CAP_PROP_FRAME_COUNT)) if check.isOpened() else 0
+        check.release()
+        if frames != self.frames:
+            raise WriteError(self.path, f"the video writer stopped after {frames} of {self.frames} frames "
+                                        f"(disk full or a file-size limit?); {self.part.name} is what it wrote")
+        try:
+            os.replace(self.part, self.path)
+        except OSError as e:
+            raise WriteError(self.path, e) from None
+
+
 def predict_stream(detector, reader, out, features=None, max_frames=None):
     """Annotated ``<stem>.mp4`` and a record per frame of a video or live source (a FrameReader) into
     ``out``: a video's as ``<stem>.json`` (a list), a live source's as ``<stem>.jsonl`` (a line per frame).
@@ -126,21 +186,36 @@ def predict_stream(detector, reader, out, features=None, max_frames=None):
     and raises StreamInterrupted with the records so far.
     """
     source = reader.source
-    sink = JsonLines(out / f"{source.stem}.jsonl") if source.live else JsonList(out / f"{source.stem}.json")
-    total = min([n for n in (reader.total, max_frames) if n], default=None)
-    writer, records, interrupted = None, [], False
-    bar = tqdm(desc="predict", unit="frame", total=total, leave=False)
+    stem = safe_name(source.stem)
+    video = VideoFile(out / f"{stem}.mp4", reader.fps)
+    sink = JsonLines(out / f"{stem}.jsonl") if source.live else JsonList(out / f"{stem}.json")
+
+    def render(result):
+        frame, dets = result.frame, result.detections
+        split = features(frame, dets) if features else None
+        record = dict(detections_record(result.name, frame.shape, dets, split), frame=result.index,
+                      time=round(result.time, 3))
+        return annotate(frame, dets, split), record
+
+    return write_stream(detector.stream(reader, max_frames=max_frames), render, video, sink,
+                        stream_total(reader, max_frames))
+
+
+def stream_total(reader, max_frames):
+    """The frames a progress bar expects: the file's count, ``max_frames``, the smaller; None for neither."""
+    return min([n for n in (reader.total, max_frames) if n], default=None)
+
+
+def write_stream(results, render, video, sink, total=None, desc="predict"):
+    """``render(result) -> (image, record)`` for each result as it comes: the image into ``video``, the
+    record into ``sink``; returns the records. Ctrl-C closes the video and the records (so both stay
+    readable) and raises StreamInterrupted with the records so far."""
+    records, interrupted = [], False
+    bar = tqdm(desc=desc, unit="frame", total=total, leave=False)
     try:
-        for result in detector.stream(reader, max_frames=max_frames):
-            frame, dets = result.frame, result.detections
-            split = features(frame, dets) if features else None
-            if writer is None:
-                h, w = frame.shape[:2]
-                writer = cv2.VideoWriter(str(out / f"{source.stem}.mp4"), cv2.VideoWriter_fourcc(*"mp4v"), reader.fps,
-                                         (w, h))
-            writer.write(annotate(frame, dets, split))
-            record = dict(detections_record(result.name, frame.shape, dets, split), frame=result.index,
-                          time=round(result.time, 3))
+        for result in results:
+            image, record = render(result)
+            video.write(image)
             sink.add(record)
             records.append(record)
             bar.update()
@@ -148,9 +223,10 @@ def predict_stream(detector, reader, out, features=None, max_frames=None):
         interrupted = True
     finally:
         bar.close()
-        if writer is not None:
-            writer.release()
-        sink.close()
+        try:
+            video.close()
+        finally:
+            sink.close()
     if interrupted:
         raise StreamInterrupted(records)
     return records
@@ -173,27 +249,41 @@ def predict_source(detector, source, out, features=None, max_frames=None, reconn
     """
     reader = source if isinstance(source, FrameReader) else FrameReader(source, reconnect=reconnect)
     max_frames = None if max_frames is None else check_count(max_frames, "max_frames", 1)
-    out = check_out_dir(out)
+    out = check_out(reader.source, out)
     if reader.source.kind in ("image", "folder"):
         paths = list(reader.source.paths[:max_frames])
-        return predict_images(detector, paths, out, skip_unreadable=reader.source.kind == "folder", features=features)
+        folder = Path(reader.source.given) if reader.source.kind == "folder" else None
+        return predict_images(detector, paths, out, skip_unreadable=folder is not None, features=features,
+                              root=folder)
     with reader:
-        out.mkdir(parents=True, exist_ok=True)
+        make_dirs(out)
         return predict_stream(detector, reader, out, features, max_frames)
 
 
+def check_out(source, out) -> Path:
+    """``out`` as a writable folder that is not the source folder (nor inside it) and, for a single
+    image or video, not the folder that file is in (its outputs could take the input's own name)."""
+    out = check_out_dir(out)
+    if source.kind == "folder":
+        check_out_not_in_sources(out, [source.given])
+    elif source.kind in ("image", "video"):
+        check_out_not_in_sources(out, [Path(source.paths[0]).parent], inside=False)
+    return out
+
+
 def predict(weights, source, out="runs/predict", conf=None, iou=0.7, max_det=300, threads=None, imgsz=None,
-            features=None, nfeatures=1000, max_frames=None, reconnect=5):
+            features=None, nfeatures=1000, max_frames=None, reconnect=5, credentials=None, log=None):
     """What ``gnv2 predict`` does: check the source and ``out``, load ``weights`` once, run, save; the records.
 
     ``features="orb"`` splits each frame's ORB keypoints (``nfeatures`` of them) by the dynamic mask;
-    ``reconnect`` bounds the reopening tries of a live source that drops (0: none). The records are also
+    ``reconnect`` bounds the reopening tries of a live source that drops (0: none); ``credentials`` and
+    ``log`` are FrameReader's (a URL's user:password kept apart; OpenCV's and FFmpeg's lines). The records are also
     returned, so a days-long live run grows by one small record a frame: a robot loops ``Detector.stream``.
     """
-    reader = FrameReader(source, reconnect=reconnect)
+    reader = FrameReader(source, reconnect=reconnect, credentials=credentials, log=log)
     if max_frames is not None:
         check_count(max_frames, "max_frames", 1)
-    check_out_dir(out)
+    check_out(reader.source, out)
     detector = Detector(weights, conf=conf, iou=iou, max_det=max_det, threads=threads, imgsz=imgsz)
     splitter = KeypointFilter(detector.names, features, nfeatures) if features else None
     return predict_source(detector, reader, out, splitter, max_frames)

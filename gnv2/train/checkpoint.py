@@ -7,6 +7,7 @@ resolved config. Only tensors and plain containers are stored, so ``torch.load(w
 reads it; a file that would need arbitrary unpickling is refused with a CheckpointError.
 """
 
+import io
 import random
 from datetime import datetime, timezone
 from pathlib import Path
@@ -95,8 +96,10 @@ def build_checkpoint(ema_model, *, model=None, optimizer=None, scheduler=None, e
 def save_checkpoint(ckpt: dict, path) -> Path:
     """Write via a temp file in the same folder, fsync, rename: a crash never leaves a half file."""
     path = Path(path)
+    buf = io.BytesIO()  # torch's zip writer turns a failed write into a RuntimeError: serialise first, then
+    torch.save(ckpt, buf)  # the atomic writer, whose OSError (full disk, file-size limit) is one WriteError
     with atomic_open(path, "wb") as f:
-        torch.save(ckpt, f)
+        f.write(buf.getbuffer())
     return path
 
 

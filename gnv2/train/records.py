@@ -11,7 +11,7 @@ from pathlib import Path
 import yaml
 
 from gnv2.train.checkpoint import plain
-from gnv2.utils.fileio import atomic_write_text
+from gnv2.utils.fileio import atomic_write_text, make_dirs
 
 LOSS_NAMES = ("box", "cls", "dfl")
 COLUMNS = (
@@ -53,7 +53,7 @@ class RunFolder:
         self.dir = Path(run_dir)
         self.enabled = enabled
         if enabled:
-            (self.dir / "weights").mkdir(parents=True, exist_ok=True)
+            make_dirs(self.dir / "weights")
 
     @property
     def last(self) -> Path:
