@@ -6,8 +6,12 @@ parity check shares, then NMS unless the graph ends in it). ``dynamic_mask`` and
 detections into what a tracker needs, regions whose features belong to moving animals and people; both
 use the same integer rectangles, so a keypoint is dropped exactly when its pixel is set in the mask.
 ``Detector.stream`` does both for every frame of a file, folder, camera, URL or pipeline (``sources``).
+``Detector.track`` adds ids (ByteTrack, ``tracker``): the mask then comes from the tracks, so an object
+whose detection drops out for a moment stays masked at its predicted box.
 """
 
+import math
+import time
 from dataclasses import dataclass, field
 
 import cv2
@@ -19,6 +23,7 @@ from gnv2.runtime.backends import resolve_imgsz
 from gnv2.runtime.loader import open_backend
 from gnv2.runtime.nms import postprocess, split_by_image
 from gnv2.runtime.sources import FrameReader
+from gnv2.runtime.tracker import ByteTracker, TrackerConfig, mask_boxes
 from gnv2.utils.boxes import scale_boxes
 from gnv2.utils.checks import check_count, check_fraction
 from gnv2.utils.errors import UserError
@@ -45,8 +50,16 @@ class Detections:
 
     def select(self, classes=None):
         """The detections of ``classes`` (names or indices; None keeps all)."""
-        keep = class_filter(self, classes)
+        return self.subset(class_filter(self, classes))
+
+    def subset(self, keep):
+        """The detections where the boolean (N,) ``keep`` is set."""
         return Detections(self.boxes[keep], self.scores[keep], self.classes[keep], self.names)
+
+    def join(self, other):
+        """These detections, then ``other``'s (same class names)."""
+        return Detections(np.concatenate([self.boxes, other.boxes]), np.concatenate([self.scores, other.scores]),
+                          np.concatenate([self.classes, other.classes]), self.names)
 
     def to_list(self):
         """JSON-ready rows: box, score, class index and name."""
@@ -63,9 +76,37 @@ class Detections:
 
 
 @dataclass
+class Tracks:
+    """One frame of ``Detector.track``: the tracker's boxes (``tracker.TrackedBox``: track_id, box, score,
+    cls, predicted, age_s), the frame's detections at the deploy conf, the dynamic mask from the tracks
+    (uint8 HxW, 255 = reject), its integer rectangles [x1, y1, x2, y2) and the frame's time ``t`` (s)."""
+
+    tracked: list
+    detections: Detections
+    mask: np.ndarray
+    rects: np.ndarray
+    t: float
+    names: list = field(default_factory=list)
+
+    def __len__(self):
+        return len(self.tracked)
+
+    @property
+    def ids(self):
+        return [tb.track_id for tb in self.tracked]
+
+    def to_list(self):
+        """JSON-ready rows: id, box, score, class index and name, predicted (no detection this frame), age_s."""
+        return [{"id": int(tb.track_id), "box": [round(float(v), 2) for v in tb.box],
+                 "score": round(float(tb.score), 4), "class": int(tb.cls), "name": self.names[int(tb.cls)],
+                 "predicted": bool(tb.predicted), "age_s": round(float(tb.age_s), 3)} for tb in self.tracked]
+
+
+@dataclass
 class StreamResult:
     """One frame of ``Detector.stream``: its index and name, the BGR frame, its detections, the dynamic
-    mask (uint8 HxW, 255 = reject features there) and when it was read (``time.time()``)."""
+    mask (uint8 HxW, 255 = reject features there), when it was read (``time.time()``) and, with
+    ``track=True``, its ``Tracks`` (the mask is then the tracks' mask)."""
 
     index: int
     name: str
@@ -73,6 +114,7 @@ class StreamResult:
     detections: Detections
     mask: np.ndarray
     time: float
+    tracks: Tracks = None
 
 
 def default_conf(saved):
@@ -88,7 +130,8 @@ class Detector:
     best-F1 confidence saved with the weights (a gnv2 .pt from training, or its export's metadata), else 0.25.
     """
 
-    def __init__(self, path, conf=None, iou=0.7, max_det=300, threads=None, providers=None, imgsz=None):
+    def __init__(self, path, conf=None, iou=0.7, max_det=300, threads=None, providers=None, imgsz=None,
+                 tracker=None):
         conf = None if conf is None else check_fraction(conf, "conf")
         self.iou = check_fraction(iou, "iou")
         self.max_det = check_count(max_det, "max_det", 1)
@@ -100,46 +143,99 @@ class Detector:
         self.imgsz = resolve_imgsz(imgsz, self.meta, path)
         self.end2end = bool(self.meta.get("end2end"))
         self.in_graph_nms = bool(self.meta.get("nms"))
+        self.tracker = ByteTracker(TrackerConfig() if tracker is None else tracker)  # Detector.track's stream
 
     def __call__(self, frame):
         return self.detect_batch([frame])[0]
 
-    def detect_batch(self, frames):
-        """One ``Detections`` per BGR frame (frames may differ in size)."""
+    def detect_batch(self, frames, conf=None):
+        """One ``Detections`` per BGR frame (frames may differ in size), scores above ``conf`` (None: self.conf)."""
         frames = [as_bgr(f) for f in frames]
         x, ratio_pads = preprocess(frames, self.imgsz)
-        dets = self.postprocess(self.backend.run(x.numpy()), len(frames))
+        dets = self.postprocess(self.backend.run(x.numpy()), len(frames), conf)
         out = []
         for det, rp, frame in zip(dets, ratio_pads, frames):
             det = scale_boxes(np.asarray(det, np.float32), rp, frame.shape[:2])
             out.append(Detections.from_array(det, self.names))
         return out
 
+    def track(self, frame, t=None, classes=DYNAMIC_CLASSES, dilate=8):
+        """``Tracks`` of one frame of this Detector's stream: ``tr = det.track(frame, t)``; ``tr.mask``.
+
+        ``t`` is the frame's time in seconds (a video's index / fps, a live frame's ``time.monotonic()``
+        at capture; None: the monotonic clock now). ByteTrack's second stage needs the weak candidates,
+        so the model runs at min(conf, tracker low); ``tr.detections`` keeps the deploy conf.
+        ``reset_tracks()`` before another stream.
+        """
+        return self.track_with(self.tracker, frame, time.monotonic() if t is None else t,
+                               mask_classes(classes, self.names), dilate)
+
+    def reset_tracks(self):
+        self.tracker.reset()
+
+    def track_with(self, tracker, frame, t, classes, dilate):
+        if isinstance(t, bool) or not isinstance(t, (int, float, np.number)) or not math.isfinite(t):
+            raise UserError(f"Detector.track: t={t!r} must be the frame's time in seconds (a finite number)")
+        candidates = self.detect_batch([frame], conf=min(self.conf, tracker.config.low))[0]
+        tracked = tracker.update(candidates.boxes, candidates.scores, candidates.classes, float(t))
+        dets = candidates.subset(candidates.scores > self.conf)
+        # the mask: the reported tracks and this frame's detections, so it never holds less than dynamic_mask's
+        # (a new object before min_hits confirms it, a detection too weak to start a track)
+        boxes, cls = mask_boxes(tracked)
+        held = Detections(boxes, np.array([tb.score for tb in tracked], np.float64), cls, self.names).join(dets)
+        rects = unique_rows(reject_rects(held, classes, dilate))
+        return Tracks(tracked, dets, rects_mask(rects, np.shape(frame)), rects, float(t), self.names)
+
     def stream(self, source, classes=DYNAMIC_CLASSES, dilate=8, max_frames=None, reconnect=5, backoff=0.5,
-               timeout=10.0):
+               timeout=10.0, track=False, credentials=None, log=None):
         """A ``StreamResult`` per frame of ``source`` (anything ``--source`` takes, or a FrameReader), as
         frames come: ``for r in det.stream(0): slam.track(r.frame, r.mask)``.
 
         A live source that stops is reopened up to ``reconnect`` times (sources.FrameReader); one that
         never opens raises a UserError on the first ``next``. Mask classes the model lacks are ignored
         (a model with none of the default ones gives empty masks); naming only unknown ones is an error.
+        ``track=True`` tracks the frames with a tracker of this stream's own (``frame_time`` clocks them)
+        and gives each result its ``Tracks`` and their mask. ``credentials`` (``"user:password"`` or a pair,
+        e.g. from ``os.environ``) join a stream URL only when it opens; ``log``: a file for OpenCV's lines.
         """
-        classes = (classes,) if isinstance(classes, (str, int)) else tuple(classes)
-        known = tuple(c for c in classes if not isinstance(c, str) or c in self.names)
-        if not known and classes != DYNAMIC_CLASSES:
-            class_filter(Detections.from_array(np.zeros((0, 6)), self.names), classes)  # raises, naming them
-        reader = source if isinstance(source, FrameReader) else FrameReader(source, reconnect, backoff, timeout)
+        known = mask_classes(classes, self.names)
+        reader = source if isinstance(source, FrameReader) else FrameReader(source, reconnect, backoff, timeout,
+                                                                            credentials=credentials, log=log)
+        tracker = ByteTracker(self.tracker.config) if track else None
         with reader:
             for index, name, frame, seconds in reader.frames(max_frames):
-                dets = self(frame)
-                yield StreamResult(index, name, frame, dets, dynamic_mask(dets, frame.shape, known, dilate), seconds)
+                if tracker is None:
+                    dets = self(frame)
+                    mask = dynamic_mask(dets, frame.shape, known, dilate)
+                    yield StreamResult(index, name, frame, dets, mask, seconds)
+                    continue
+                tracks = self.track_with(tracker, frame, frame_time(reader, index), known, dilate)
+                yield StreamResult(index, name, frame, tracks.detections, tracks.mask, seconds, tracks)
 
-    def postprocess(self, output, batch):
+    def postprocess(self, output, batch, conf=None):
+        """Per-image (N, 6) detections above ``conf`` (the deploy confidence when None)."""
+        conf = self.conf if conf is None else conf
         if self.in_graph_nms:
-            return [d[d[:, 4] > self.conf] for d in split_by_image(output, batch)]
-        dets = postprocess(torch.from_numpy(output), conf=self.conf, iou=self.iou, max_det=self.max_det,
+            return [d[d[:, 4] > conf] for d in split_by_image(output, batch)]
+        dets = postprocess(torch.from_numpy(output), conf=conf, iou=self.iou, max_det=self.max_det,
                            end2end=self.end2end)
         return [d.numpy() for d in dets]
+
+
+def mask_classes(classes, names):
+    """The mask classes of ``classes`` the model knows; naming only unknown ones is an error (not an
+    always-empty mask), but the default ones may all be missing (a model with neither gives empty masks)."""
+    classes = (classes,) if isinstance(classes, (str, int)) else tuple(classes)
+    known = tuple(c for c in classes if not isinstance(c, str) or c in names)
+    if not known and classes != DYNAMIC_CLASSES:
+        class_filter(Detections.from_array(np.zeros((0, 6)), names), classes)  # raises, naming them
+    return known
+
+
+def frame_time(reader, index):
+    """A frame's time for the tracker (s): a file's or folder's index / fps, so a slow model changes nothing;
+    a live frame's monotonic clock as it comes (the reader yields right after the read; wall time can jump)."""
+    return time.monotonic() if reader.source.live else index / reader.fps
 
 
 def as_bgr(frame):
@@ -207,11 +303,22 @@ def dynamic_mask(detections, frame_shape, classes=DYNAMIC_CLASSES, dilate=8):
 
     OpenCV detectors take the opposite convention (non-zero = search here): pass ``255 - mask``.
     """
+    return rects_mask(reject_rects(detections, classes, dilate), frame_shape)
+
+
+def rects_mask(rects, frame_shape):
+    """uint8 (H, W) mask, 255 inside the (K, 4) half-open pixel rectangles (clipped to the frame)."""
     h, w = frame_shape[:2]
     mask = np.zeros((h, w), np.uint8)
-    for x1, y1, x2, y2 in reject_rects(detections, classes, dilate):
+    for x1, y1, x2, y2 in rects:
         mask[max(y1, 0):max(min(y2, h), 0), max(x1, 0):max(min(x2, w), 0)] = 255
     return mask
+
+
+def unique_rows(rects):
+    """``rects`` without repeated rows, first occurrences in order (a matched track's box is its detection's)."""
+    _, first = np.unique(rects, axis=0, return_index=True)
+    return rects[np.sort(first)]
 
 
 def filter_keypoints(points, detections, classes=DYNAMIC_CLASSES, dilate=8):

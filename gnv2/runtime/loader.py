@@ -6,18 +6,21 @@ the deploy runtime; ``open_predictor`` gives what evaluation scores. Training, e
 the benchmarks all come through here, so a weights file is read, checked and sized one way.
 """
 
+import os
 from dataclasses import dataclass
 from pathlib import Path
 
 from torch import nn
 
-from gnv2.models import build_model
+from gnv2.models import build_model, resolve
 from gnv2.models.io import load_weights
 from gnv2.runtime.backends import OnnxBackend, OnnxPredictor, TorchBackend, resolve_imgsz
 from gnv2.utils.checks import check_imgsz
 from gnv2.utils.errors import ConfigError, UserError
 
 EXPORT_SUFFIXES = (".onnx", ".engine")
+TRAINED_WEIGHTS = ("a .pt from `gnv2 train --model {model} ...` (runs/train/exp/weights/best.pt), "
+                   "its `gnv2 export` .onnx, or reference weights (yolov8s.pt ...) converted with `gnv2 convert`")
 
 
 @dataclass
@@ -68,7 +71,7 @@ def open_backend(path, threads=None, providers=None, imgsz=None):
         return EngineBackend(path)
     if suffix == ".pt":
         return TorchBackend(load_model(path), threads=threads, imgsz=imgsz)
-    raise UserError(f"{path}: unknown weights kind {suffix!r}; expected .onnx, .engine or .pt")
+    raise UserError(not_weights(path, ".onnx, .engine or .pt"))
 
 
 def open_predictor(weights, device, imgsz=None):
@@ -82,8 +85,35 @@ def open_predictor(weights, device, imgsz=None):
         runner = OnnxPredictor(weights)
         return runner, runner.names, resolve_imgsz(imgsz, runner.meta, weights), runner.end2end
     if suffix != ".pt":
-        raise UserError(f"{weights}: expected a .pt or .onnx weights file")
+        raise UserError(not_weights(weights, "a .pt or .onnx"))
     loaded = load_model(weights)
     model = loaded.model
     size = loaded.imgsz if imgsz is None else check_imgsz(imgsz, int(model.stride.max()))
     return model.to(device), list(model.names), size, bool(model.end2end)
+
+
+def is_zoo_name(text):
+    try:
+        resolve(text)
+        return True
+    except (UserError, OSError):
+        return False
+
+
+def not_weights(path, expected):
+    """Why ``path`` is no runnable weights file, and what to give instead: a zoo name or a model YAML
+    builds a model with random weights (fine to train or export, useless to detect with)."""
+    text, model = str(path), "NAME"
+    exists = os.path.exists(text)  # os.path, not Path: False (not OSError) for a name too long
+    if os.path.isdir(text):
+        best = next((c for c in (Path(text, "weights", "best.pt"), Path(text, "best.pt")) if c.is_file()), None)
+        what = "a folder, not a weights file" + (f" (it holds {best}: give that)" if best else "")
+    elif text.lower().endswith((".yaml", ".yml")):
+        what, model = "a model YAML (an architecture with random weights, nothing to detect with)", text
+    elif not exists and is_zoo_name(text):
+        what, model = "a zoo model name (random weights, nothing to detect with)", text
+    elif not exists:
+        what = "no such file (nor a zoo model name)"
+    else:
+        what = f"unknown weights kind {Path(text).suffix.lower() or '(no suffix)'!r}"
+    return f"--weights {text}: {what}; expected {expected} trained weights: " + TRAINED_WEIGHTS.format(model=model)

@@ -6,10 +6,13 @@ have no end and no frame count, a robot's camera drops when a cable or the Wi-Fi
 on the first failed read would end a mission. So a live source that stops delivering is reported in
 one line and reopened, a bounded number of times with doubling waits; a source that never opens is
 a UserError naming it, so a wrong URL or an absent camera is one line, not a traceback or a hang.
-Credentials in a URL (``rtsp://user:pass@cam``) are never printed or used in file names.
+Credentials in a URL (``rtsp://user:pass@cam``) are never printed or used in file names
+(``gnv2.utils.redact``); they can also come apart from the URL (``credentials``: an environment
+variable or a file, so ``ps`` does not show them) and join it only when the capture opens.
 """
 
 import logging
+import os
 import re
 import time
 from dataclasses import dataclass
@@ -19,15 +22,18 @@ import cv2
 
 from gnv2.datasets.config import IMAGE_SUFFIXES, images_in
 from gnv2.datasets.imageio import ImageDecodeError, read_image
+from gnv2.runtime.credentials import split_credentials
+from gnv2.runtime.videoio import is_utf8, open_video_capture, quiet_log, set_ffmpeg_level, utf8_path
 from gnv2.utils.checks import check_count, check_positive
 from gnv2.utils.errors import DataError, UnsupportedError, UserError
+from gnv2.utils.fileio import safe_name
+from gnv2.utils.redact import encode_userinfo, redact, strip_credentials, with_credentials
 
 VIDEO_SUFFIXES = (".mp4", ".avi", ".mov", ".mkv", ".webm", ".m4v")
 STREAM_SCHEMES = ("rtsp", "rtsps", "rtmp", "http", "https", "udp", "tcp")
 LIVE_KINDS = ("camera", "url", "gstreamer")
 MAX_BACKOFF_S = 8.0
 SCHEME = re.compile(r"^([A-Za-z][A-Za-z0-9+.-]*)://")
-CREDENTIALS = re.compile(r"^([A-Za-z][A-Za-z0-9+.-]*://)[^/@]*@")
 LOG = logging.getLogger("gnv2.runtime")
 
 
@@ -46,34 +52,29 @@ class Source:
 
     @property
     def shown(self):
-        """The source as messages print it: a URL's user:password replaced by ``***``."""
-        return redact(self.given)
+        """The source as messages print it: a URL's user:password and query values replaced by ``***``."""
+        return redact(self.given, url=self.kind == "url")
 
     @property
     def stem(self):
         """The stem of the output files: a video's own, ``camera0``, or the URL / pipeline made file-safe."""
         if self.kind in ("image", "video"):
-            return self.paths[0].stem
+            return safe_name(self.paths[0].stem)
         if self.kind == "folder":
-            return Path(self.given).name
+            return safe_name(Path(self.given).name)
         if self.kind == "camera":
             return f"camera{int(self.given)}"
         if self.kind == "gstreamer":
             return "gstreamer"
-        text = CREDENTIALS.sub(r"\1", self.given).split("?")[0]
+        text = strip_credentials(self.given)
         return re.sub(r"[^A-Za-z0-9._-]+", "_", text).strip("_.")[:80] or "stream"
 
     def frame_name(self, index, path=None):
         """The ``image`` field of a frame's record: a folder's file name, else ``<name>#<index>``."""
         if path is not None:
-            return path.name
-        base = self.paths[0].name if self.kind == "video" else self.stem
+            return safe_name(path.name)
+        base = safe_name(self.paths[0].name) if self.kind == "video" else self.stem
         return f"{base}#{index}"
-
-
-def redact(text):
-    """``text`` with a URL's user:password replaced by ``***``."""
-    return CREDENTIALS.sub(r"\1***@", text)
 
 
 def classify_source(source) -> Source:
@@ -84,33 +85,40 @@ def classify_source(source) -> Source:
     """
     text = str(source).strip()
     match = SCHEME.match(text)
+    if (match or "!" in text) and not os.path.exists(text) and not is_utf8(text):
+        raise UserError(f"--source {redact(safe_name(text), url=bool(match))}: not valid UTF-8 text (a URL or "
+                        "pipeline must be; write its odd characters %-encoded)")
     if match:
         if match.group(1).lower() not in STREAM_SCHEMES:
-            raise UserError(f"--source {redact(text)}: unsupported URL scheme "
+            raise UserError(f"--source {redact(text, url=True)}: unsupported URL scheme "
                             f"{match.group(1)!r}; use one of {', '.join(s + '://' for s in STREAM_SCHEMES)}")
         return Source("url", text)
     if text.isdigit():
         return Source("camera", text)
     path = Path(text)
-    if not path.exists() and "!" in text:
+    if not os.path.exists(text) and "!" in text:
         return Source("gstreamer", text)
     return file_source(path)
 
 
 def file_source(path: Path) -> Source:
-    if path.is_dir():
+    """An image, folder or video Source; os.path's tests, which say False (not OSError) for a name too long."""
+    if os.path.isdir(path):
         paths = images_in(path)
         if not paths:
-            raise DataError(f"{path}: no images ({', '.join(sorted(IMAGE_SUFFIXES))}) in this folder")
+            raise DataError(f"{safe_name(path)}: no images ({', '.join(sorted(IMAGE_SUFFIXES))}) in this folder")
         return Source("folder", str(path), tuple(paths))
-    if not path.is_file():
-        raise UserError(f"--source {path}: no such file or folder (nor a camera index, stream URL or "
+    if os.path.exists(path) and not os.path.isfile(path):  # a FIFO or a device would block a reader forever
+        raise UserError(f"--source {safe_name(path)}: not a regular file or folder (a pipe, socket or device; "
+                        "give a camera by its index: 0)")
+    if not os.path.isfile(path):
+        raise UserError(f"--source {safe_name(path)}: no such file or folder (nor a camera index, stream URL or "
                         "GStreamer pipeline)")
     if path.suffix.lower() in VIDEO_SUFFIXES:
         return Source("video", str(path), (path,))
     if path.suffix.lower() in IMAGE_SUFFIXES:
         return Source("image", str(path), (path,))
-    raise UserError(f"--source {path}: not an image ({', '.join(sorted(IMAGE_SUFFIXES))}) or video "
+    raise UserError(f"--source {safe_name(path)}: not an image ({', '.join(sorted(IMAGE_SUFFIXES))}) or video "
                     f"({', '.join(VIDEO_SUFFIXES)})")
 
 
@@ -120,46 +128,48 @@ def has_backend(api) -> bool:
     return bool(registry is not None and registry.hasBackend(api))
 
 
-def capture_args(source: Source, timeout):
+def capture_args(source: Source, timeout, credentials=None):
     """The cv2.VideoCapture arguments for ``source``: FFmpeg with open/read timeouts for URLs (so a
-    silent camera fails a read instead of hanging for OpenCV's 30 s), GStreamer for pipelines."""
+    silent camera fails a read instead of hanging for OpenCV's 30 s), GStreamer for pipelines; a URL
+    gets its ``(user, password)`` here, and only here."""
     if source.kind == "camera":
         return (int(source.given),)
     if source.kind == "gstreamer":
         return (source.given, cv2.CAP_GSTREAMER)
-    if source.kind == "url" and has_backend(cv2.CAP_FFMPEG):
+    url = with_credentials(source.given, *credentials) if credentials else encode_userinfo(source.given)
+    if has_backend(cv2.CAP_FFMPEG):
         ms = int(max(timeout, 0.001) * 1000)
-        return (source.given, cv2.CAP_FFMPEG, [cv2.CAP_PROP_OPEN_TIMEOUT_MSEC, ms, cv2.CAP_PROP_READ_TIMEOUT_MSEC, ms])
-    return (source.given,)
+        return (url, cv2.CAP_FFMPEG, [cv2.CAP_PROP_OPEN_TIMEOUT_MSEC, ms, cv2.CAP_PROP_READ_TIMEOUT_MSEC, ms])
+    return (url,)
 
 
-def try_open(source: Source, timeout=10.0):
-    """An opened cv2.VideoCapture of a video or live source, or None; OpenCV's own warnings are held
-    back while it tries (gnv2 says what failed in one line)."""
-    logging_api = getattr(getattr(cv2, "utils", None), "logging", None)
-    level = logging_api.getLogLevel() if logging_api else None
-    if logging_api:
-        logging_api.setLogLevel(logging_api.LOG_LEVEL_ERROR)
-    try:
-        cap = cv2.VideoCapture(*capture_args(source, timeout)) if source.live else cv2.VideoCapture(source.given)
-    finally:
-        if logging_api:
-            logging_api.setLogLevel(level)
-    if not cap.isOpened():
-        cap.release()
+def try_open(source: Source, timeout=10.0, credentials=None, log=None):
+    """An opened cv2.VideoCapture of a video or live source, or None; OpenCV's and FFmpeg's own lines
+    are held back (``log``: a VideoioLog or a file for them) while it tries: gnv2 says what failed."""
+    log = quiet_log(log)
+    set_ffmpeg_level(verbose=log.path is not None)
+    if source.live:
+        cap = open_video_capture(capture_args(source, timeout, credentials), log)
+    else:
+        with utf8_path(source.given) as name:  # a non-UTF-8 str would crash OpenCV
+            cap = open_video_capture((name,), log)
+    if cap is None or not cap.isOpened():
+        if cap is not None:
+            cap.release()
         return None
     if source.kind == "camera":
         cap.set(cv2.CAP_PROP_BUFFERSIZE, 1)  # where the driver allows: a slow model sees fresh frames
     return cap
 
 
-def open_capture(source: Source, timeout=10.0):
+def open_capture(source: Source, timeout=10.0, credentials=None, log=None):
     """An opened capture of ``source``, or the one-line error saying why it is not."""
-    cap = try_open(source, timeout)
+    cap = try_open(source, timeout, credentials, log)
     if cap is not None:
         return cap
     if source.kind == "video":
-        raise DataError(f"{source.given}: not a readable video")
+        raise DataError(f"{safe_name(source.given)}: not a readable video (empty, truncated, or not a video in "
+                        "a format this OpenCV can read)")
     if source.kind == "camera":
         raise UserError(f"--source {source.given}: camera {source.given} could not be opened (not connected, "
                         "not a capture device, or in use by another program)")
@@ -169,7 +179,18 @@ def open_capture(source: Source, timeout=10.0):
                                "OpenCV built with GStreamer, or give the camera index or stream URL")
     what = "pipeline" if source.kind == "gstreamer" else "stream"
     raise UserError(f"--source {source.shown}: could not open the {what} within {timeout:g} s (unreachable, wrong "
-                    "address or path, or a format this OpenCV cannot read)")
+                    "address, path or credentials, or a format this OpenCV cannot read)")
+
+
+def checked_credentials(source: Source, credentials):
+    """``(user, password)`` for a URL source that has none of its own; anything else refused in one line."""
+    if source.kind != "url":
+        raise UserError(f"--source {source.shown}: credentials apply only to a stream URL (rtsp://, http(s):// ...), "
+                        f"not to a {source.kind}")
+    if "@" in SCHEME.sub("", source.given):
+        raise UserError(f"--source {source.shown}: the URL holds a user:password already; give them once, in "
+                        "--credentials-env or --credentials-file only")
+    return split_credentials(credentials)
 
 
 def read_frame(cap):
@@ -185,20 +206,24 @@ class FrameReader:
 
     ``reconnect`` tries (0: none) with waits of ``backoff`` s doubling to MAX_BACKOFF_S reopen a live
     source that stops delivering; a try that opens but yields no frame counts as failed, so a source
-    that accepts connections and sends nothing still ends. ``sleep`` is a parameter for tests.
+    that accepts connections and sends nothing still ends. ``credentials`` (``"user:password"`` or a
+    pair) join a URL only when it opens; ``log`` (a file) collects OpenCV's and FFmpeg's own lines,
+    redacted, which are otherwise dropped. ``sleep`` is a parameter for tests.
     """
 
-    def __init__(self, source, reconnect=5, backoff=0.5, timeout=10.0, sleep=time.sleep):
+    def __init__(self, source, reconnect=5, backoff=0.5, timeout=10.0, sleep=time.sleep, credentials=None,
+                 log=None):
         self.source = source if isinstance(source, Source) else classify_source(source)
         self.reconnect = check_count(reconnect, "reconnect", 0)
         self.backoff, self.timeout = check_positive(backoff, "backoff"), check_positive(timeout, "timeout")
-        self.sleep = sleep
+        self.sleep, self.log = sleep, quiet_log(log)
+        self.credentials = None if credentials is None else checked_credentials(self.source, credentials)
         self.cap, self.fps, self.total = None, 25.0, None
 
     def open(self):
         """Open a video or live source now (images are read as they are iterated); returns self."""
         if self.cap is None and self.source.kind not in ("image", "folder"):
-            self.cap = open_capture(self.source, self.timeout)
+            self.cap = open_capture(self.source, self.timeout, self.credentials, self.log)
             self.fps = self.cap.get(cv2.CAP_PROP_FPS) or 25.0
             count = self.cap.get(cv2.CAP_PROP_FRAME_COUNT)
             self.total = int(count) if count and count > 0 else None
@@ -231,8 +256,8 @@ class FrameReader:
                 frame = read_image(path)
             except ImageDecodeError as e:
                 if self.source.kind == "image":
-                    raise DataError(f"{path}: {e}") from None
-                LOG.warning("skipping %s: %s", path, e)
+                    raise DataError(f"{safe_name(path)}: {e}") from None
+                LOG.warning("skipping %s: %s", safe_name(path), e)
                 continue
             yield index, self.source.frame_name(index, path), frame, time.time()
 
@@ -240,7 +265,8 @@ class FrameReader:
         self.open()
         index, failed = 0, 0  # failed: reopening tries since the last frame
         while True:
-            frame = read_frame(self.cap)
+            with self.log():
+                frame = read_frame(self.cap)
             if frame is not None:
                 failed = 0
                 yield index, self.source.frame_name(index), frame, time.time()
@@ -266,7 +292,7 @@ class FrameReader:
             LOG.warning("%s: not reopened in %s; the stream ends after %d frame(s)", shown, tries, frames_read)
             return False
         self.sleep(min(self.backoff * 2 ** failed, MAX_BACKOFF_S))
-        self.cap = try_open(self.source, self.timeout)
+        self.cap = try_open(self.source, self.timeout, self.credentials, self.log)
         if self.cap is not None:
             LOG.warning("%s: reopened (try %d of %d)", shown, failed + 1, self.reconnect)
         return True

@@ -69,7 +69,7 @@ def test_sources_are_classified_as_typed(tmp_path):
     assert {s: classify_source(s).kind for s in kinds} == kinds
     assert [classify_source(s).live for s in ("0", "rtsp://c/x", "a ! appsink", str(video))] == [True] * 3 + [False]
     secret = classify_source("rtsp://admin:hunter2@10.0.0.7:554/h264?channel=1")
-    assert secret.shown == "rtsp://***@10.0.0.7:554/h264?channel=1" and secret.stem == "rtsp_10.0.0.7_554_h264"
+    assert secret.shown == "rtsp://***@10.0.0.7:554/h264?channel=***" and secret.stem == "rtsp_10.0.0.7_554_h264"
     assert (classify_source("0").stem, classify_source(str(video)).stem) == ("camera0", "clip")
     with pytest.raises(UserError, match=r"--source ftp://\*\*\*@h/x: unsupported URL scheme 'ftp'"):
         classify_source("ftp://me:pw@h/x")
