@@ -50,12 +50,13 @@ def frame_with_objects(h, w, person, cow):
     return frame
 
 
-def colour_finder_onnx(path, imgsz=320, names=("person", "cow")):
-    """Write ColourBoxFinder as a gnv2-style ONNX file (with metadata) at ``path``."""
+def colour_finder_onnx(path, imgsz=320, names=("person", "cow"), model=None):
+    """Write ColourBoxFinder (or ``model``, a variant with its output layout) as a gnv2-style ONNX file
+    (with metadata) at ``path``."""
     with warnings.catch_warnings():
         warnings.simplefilter("ignore")  # tracer notes about the constant tensors above
-        torch.onnx.export(ColourBoxFinder(), torch.zeros(1, 3, imgsz, imgsz), str(path), dynamo=False,
-                          opset_version=17, input_names=["images"], output_names=["output0"])
+        torch.onnx.export(ColourBoxFinder() if model is None else model, torch.zeros(1, 3, imgsz, imgsz), str(path),
+                          dynamo=False, opset_version=17, input_names=["images"], output_names=["output0"])
     proto = onnx.load(str(path))
     meta = {"model_name": "colour-finder", "names": list(names), "nc": len(names), "stride": [8, 16, 32],
             "imgsz": [imgsz, imgsz], "batch": 1, "dynamic": False, "end2end": False, "nms": None,

@@ -22,6 +22,7 @@ COMMANDS = {
     "export": ("export", "export weights to ONNX / FP16 / INT8 / TensorRT"),
     "convert": ("convert", "YOLOv8-reference weights (yolov8s.pt ...) to gnv2 weights, running nothing in them"),
     "predict": ("predict", "run a detector on images, a video, a camera or a stream"),
+    "track": ("track", "give detections track ids (ByteTrack) and a person/cow mask that holds through dropouts"),
     "bench": ("bench", "latency of models and formats, side by side"),
 }
 

@@ -7,11 +7,14 @@ line naming it and the nearest flag; ``model=`` means ``--weights`` for the comm
 
 import argparse
 import difflib
+import numbers
 import re
 
-KEY_VALUE_COMMANDS = ("train", "val", "predict", "export")
+from gnv2.utils.defaults import load_defaults
+from gnv2.utils.yaml_io import BOOL_HINT, as_bool
+
+KEY_VALUE_COMMANDS = ("train", "val", "predict", "track", "export")
 _KEY_VALUE = re.compile(r"^([A-Za-z_][A-Za-z0-9_-]*)=(.*)$", re.S)
-TRUE, FALSE = ("true", "1", "yes", "on"), ("false", "0", "no", "off")
 
 
 class KeyValueError(Exception):
@@ -43,16 +46,33 @@ def _flags(parser):
     return flags
 
 
+def _is_switch(action) -> bool:
+    return action.nargs == 0 or isinstance(action, argparse.BooleanOptionalAction)
+
+
+def _no_value(key, action, command) -> KeyValueError:
+    """``epochs=``: an empty value would silently mean "the default", so it is refused."""
+    if _is_switch(action):
+        write = f"{key}=true or {key}=false"
+    else:
+        default = load_defaults().get(action.dest, action.default)
+        numeric = action.type in (int, float) or (isinstance(default, numbers.Number) and not isinstance(default, bool))
+        write = f"{key}={'N' if numeric else 'VALUE'}"
+    return KeyValueError(f"gnv2 {command}: error: {key}= has no value; write {write} or leave it out")
+
+
 def _as_flag(key, value, option, action, command):
-    """The argv tokens one ``key=value`` stands for."""
-    word = value.strip().lower()
-    if action.nargs == 0 or (action.nargs == "?" and word in TRUE):
-        if word in TRUE:
+    """The argv tokens one ``key=value`` stands for; switches take the one boolean vocabulary (gnv2.utils.yaml_io)."""
+    if not value.strip():
+        raise _no_value(key, action, command)
+    word = as_bool(value)
+    if action.nargs == 0 or (action.nargs == "?" and word is True):
+        if word is True:
             return [option]
-        if word in FALSE:  # off: the --no- form of a --x/--no-x pair, else a plain switch is left out
+        if word is False:  # off: the --no- form of a --x/--no-x pair, else a plain switch is left out
             return [f"--no-{option[2:]}"] if isinstance(action, argparse.BooleanOptionalAction) else []
         raise KeyValueError(f"gnv2 {command}: error: {key}={value}: {key} is a switch; give {key}=true or "
-                            f"{key}=false")
+                            f"{key}=false ({BOOL_HINT})")
     return [option, value]
 
 

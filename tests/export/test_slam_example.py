@@ -101,3 +101,44 @@ def test_cpp_example_errors_are_one_line(slam_frontend, frame, tmp_path):
     assert code == 1 and "missing.png: not a readable image" in err
     code, _, err = run_example(slam_frontend, tmp_path / "absent.onnx", frame_path)
     assert code == 1 and "absent.onnx: model file not found" in err
+
+
+def test_cpp_track_mode_matches_detector_track(slam_frontend, frame, tmp_path):
+    """The model-driven ``--track`` mode over a short sequence against ``Detector.track`` on the same file:
+    the same ids, classes and boxes (within 1 px) each frame, and the same mask. The thresholds sit at the
+    planted model's score cut, so a new track starts from every planted box on the first frame."""
+    from gnv2.runtime.tracker import TrackerConfig
+
+    frame_path, image = frame
+    model, margins = well_planted_model("yolov8n", image, IMGSZ)
+    assert margins["score_margin_over_noise"] > MIN_SCORE_MARGIN and margins["iou_margin"] > MIN_IOU_MARGIN, margins
+    path = export(model, "onnx-opencv", imgsz=IMGSZ, out=tmp_path / "yolov8n.onnx", parity=False)
+    cut = {"high": 0.25, "low": 0.25, "new_track": 0.25}
+    flags = ["--track-high", 0.25, "--track-low", 0.25, "--track-new", 0.25, "--conf", 0.25, "--fps", 10]
+    (tmp_path / "masks").mkdir()
+    code, out, err = run_example(slam_frontend, path, frame_path, frame_path, frame_path, "--track", *flags,
+                                 "--mask-out", tmp_path / "masks")
+    assert code == 0, err
+    records = [json.loads(line) for line in out.splitlines()]
+    detector = gnv2.Detector(str(path), conf=0.25, tracker=TrackerConfig(**cut))
+    assert len(records) == 3
+    for i, record in enumerate(records):
+        want = detector.track(image, t=i / 10)
+        assert len(want) >= 3 and record["t"] == i / 10
+        assert [t["id"] for t in record["tracks"]] == want.ids == list(range(1, len(want) + 1))
+        assert [t["class"] for t in record["tracks"]] == [tb.cls for tb in want.tracked]
+        cpp_boxes = np.array([t["box"] for t in record["tracks"]])
+        assert np.abs(cpp_boxes - np.array([tb.box for tb in want.tracked])).max() <= 1.0
+        assert len(record["detections"]) == len(want.detections)
+        mask = cv2.imread(str(tmp_path / "masks" / f"{i:06d}.png"), cv2.IMREAD_GRAYSCALE)
+        assert np.array_equal(mask, want.mask)
+
+
+def test_cpp_track_mode_refuses_bad_flags(slam_frontend, frame, tmp_path):
+    frame_path, _ = frame
+    code, _, err = run_example(slam_frontend, tmp_path / "m.onnx", frame_path, "--track", "--fps", 0)
+    assert code == 2 and "--fps: expected a value > 0" in err
+    code, _, err = run_example(slam_frontend, tmp_path / "m.onnx", frame_path, "--track", "--hold", 2)
+    assert code == 2 and "--hold and --buffer" in err
+    code, _, err = run_example(slam_frontend, tmp_path / "m.onnx", "--track")
+    assert code == 2 and "at least one FRAME" in err
