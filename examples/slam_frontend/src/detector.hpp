@@ -7,6 +7,7 @@
 // one-to-one head), then boxes mapped back to the frame and clipped to it.
 #pragma once
 
+#include <stdexcept>
 #include <string>
 #include <vector>
 
@@ -42,7 +43,17 @@ struct ModelInfo {
     std::string model_name;
 };
 
-ModelInfo read_sidecar(const std::string& onnx_path);  // throws std::runtime_error naming the file
+ModelInfo read_sidecar(const std::string& onnx_path);
+
+// run(args) with OpenCV's own exceptions (a model its DNN module cannot take) turned into one line naming the model.
+template <typename Args, typename Run>
+int with_model_errors(const Args& args, Run run) {
+    try {
+        return run(args);
+    } catch (const cv::Exception& e) {
+        throw std::runtime_error(args.model + ": OpenCV " + CV_VERSION + " failed: " + e.err);
+    }
+}  // throws std::runtime_error naming the file
 Letterboxed letterbox(const cv::Mat& frame, int size);
 
 class Detector {

@@ -141,13 +141,7 @@ int run(const Args& a) {
     return 0;
 }
 
-int run_model(const Args& a) {
-    try {
-        return run(a);
-    } catch (const cv::Exception& e) {
-        throw std::runtime_error(a.model + ": OpenCV " + CV_VERSION + " failed: " + e.err);
-    }
-}
+int run_model(const Args& a) { return gnv2::with_model_errors(a, run); }
 
 }  // namespace
 

@@ -110,13 +110,7 @@ int track(const TrackArgs& a) {
     return 0;
 }
 
-int track_model(const TrackArgs& a) {
-    try {
-        return track(a);
-    } catch (const cv::Exception& e) {
-        throw std::runtime_error(a.model + ": OpenCV " + CV_VERSION + " failed: " + e.err);
-    }
-}
+int track_model(const TrackArgs& a) { return with_model_errors(a, track); }
 
 }  // namespace
 
