@@ -6,12 +6,14 @@ not repeat the per-table files. A row is a model name, or ``{model, label, overr
 ConfigErrors naming the file, the table, the row and (where YAML knows it) the line.
 """
 
+import os
 import re
 from dataclasses import dataclass, field
 from pathlib import Path
 
 from gnv2.utils.defaults import load_defaults
 from gnv2.utils.errors import ConfigError
+from gnv2.utils.shipped import shipped_config, shipped_names
 from gnv2.utils.yaml_io import LineDict, read_yaml
 
 PAPER_GRID = Path(__file__).resolve().parents[1] / "configs" / "ablation" / "paper.yaml"  # the paper's Tables 3-6
@@ -150,9 +152,16 @@ def _table_entries(data, path, shared_train):
 
 
 def load_grid(path) -> Grid:
-    """Parse and check a grid file; every mistake names the file and row."""
-    path = Path(path)
-    data = _read_yaml(path)
+    """Parse and check a grid file (a path, or a shipped grid by name: ``paper``, ``configs/ablation/paper.yaml``);
+    every mistake names the file and row."""
+    path = shipped_config(path, "ablation") or Path(path)
+    try:
+        data = _read_yaml(path)
+    except ConfigError as e:
+        if os.path.lexists(path):  # only a missing grid gets the hint
+            raise
+        raise ConfigError(f"{e} (shipped grids, usable by name from any folder: "
+                          f"{', '.join(shipped_names('ablation'))})") from None
     if not isinstance(data, dict):
         raise ConfigError(f"{path}: a grid is a mapping with 'rows' (one table) or 'tables'")
     if ("rows" in data) == ("tables" in data):

@@ -5,7 +5,7 @@ import sys
 
 
 def add_arguments(p):
-    p.add_argument("--grid", help="grid YAML (configs/ablation/table3.yaml ... paper.yaml)")
+    p.add_argument("--grid", help="grid YAML, or a shipped grid by name from any folder (paper, table3 ... table6, demo)")
     p.add_argument("--data", help="data.yaml to train and validate on (not needed with --profile-only)")
     p.add_argument("--out", help="results folder, shared by reruns and shards (default runs/ablate/<grid>)")
     p.add_argument("--epochs", type=int, help="override every row's epochs")

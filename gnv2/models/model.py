@@ -34,6 +34,10 @@ class DetectionModel(nn.Module):
         self.model_name = model_name or cfg.get("name") or str(source)
         self.nc = nc
         self.names = names or [f"class{i}" for i in range(nc)]
+        if cfg.get("end2end") is not None:  # a converted YOLOv10 checkpoint's own decoding (v10Detect.set_end2end)
+            if not hasattr(self.head, "set_end2end"):
+                raise ValueError(f"{source}: end2end is a YOLOv10 (v10Detect head) setting; this head has none")
+            self.head.set_end2end(cfg["end2end"])
         self.end2end = bool(getattr(self.head, "end2end", False))
         self.stride = self._measure_strides()
         self.head.stride = self.stride.clone()
@@ -54,18 +58,27 @@ class DetectionModel(nn.Module):
         return x
 
     def _measure_strides(self, size=256):
-        """Input size over each head input's size, from one dry run (train mode keeps BN stats out of it)."""
+        """Input size over each head input's size, from one dry run in train mode (the head's raw outputs).
+
+        The dry run updates every BN's running statistics; they are put back exactly as they were, so a
+        pretrained backbone keeps its ImageNet statistics and a fresh model keeps the defaults (0 / 1 / 0).
+        """
         shapes = []
         hook = self.head.register_forward_pre_hook(lambda m, inp: shapes.extend(t.shape[-1] for t in inp[0]))
+        bn_buffers = [b for m in self.modules() if isinstance(m, nn.modules.batchnorm._NormBase)
+                      for b in m.buffers(recurse=False)]
+        saved = [b.clone() for b in bn_buffers]
         was_training = self.training
         self.train()
-        with torch.no_grad():
-            self.forward(torch.zeros(1, 3, size, size))
-        hook.remove()
-        self.train(was_training)
-        for m in self.modules():  # undo the dry run's BN statistics update
-            if isinstance(m, nn.BatchNorm2d):
-                m.reset_running_stats()
+        try:
+            with torch.no_grad():
+                self.forward(torch.zeros(1, 3, size, size))
+        finally:
+            hook.remove()
+            self.train(was_training)
+            with torch.no_grad():
+                for b, s in zip(bn_buffers, saved):
+                    b.copy_(s)
         return torch.tensor([size / s for s in shapes], dtype=torch.float32)
 
     def fuse(self):

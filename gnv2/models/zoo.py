@@ -1,6 +1,8 @@
 """Model names -> YAML files: ``yolov8s`` is ``configs/models/yolov8.yaml`` at scale ``s``; a file named
-exactly like the model (``yolov8s-ghostnetv2.yaml``) or an alias (``gnv2``) wins; a path works too."""
+exactly like the model (``yolov8s-ghostnetv2.yaml``) or an alias (``gnv2``) wins; a path works too, and a
+YAML name that is no path is a shipped file or a zoo name + ``.yaml`` (gnv2.utils.shipped)."""
 
+import os
 import re
 from functools import lru_cache
 from pathlib import Path
@@ -10,8 +12,9 @@ import yaml
 from gnv2.models.model import DetectionModel
 from gnv2.models.parser import load_model_yaml
 from gnv2.utils.errors import ConfigError, UserError
+from gnv2.utils.shipped import CONFIGS_DIR, shipped_config
 
-MODELS_DIR = Path(__file__).resolve().parents[1] / "configs" / "models"
+MODELS_DIR = CONFIGS_DIR / "models"
 _SCALED = re.compile(r"^(?P<family>[a-z]+v?\d+)(?P<scale>[nsmlx])(?P<rest>(-.*)?)$")
 
 
@@ -22,24 +25,40 @@ def aliases():
 
 
 def resolve(name):
-    """(yaml path, scale letter or None, canonical model name) for a zoo name or a YAML path."""
+    """(yaml path, scale letter or None, canonical model name) for a zoo name or a YAML.
+
+    A YAML name is an existing path first, then a shipped file (``configs/models/yolov8.yaml`` or
+    ``yolov8s-ghostnetv2.yaml`` from any folder), then a zoo name + ``.yaml`` (``yolov8n.yaml`` is
+    ``yolov8n``: the reference's way to build a model from scratch by name)."""
     name = str(name)
-    if name.endswith((".yaml", ".yml")) or Path(name).is_file():
-        path = Path(name)
-        if not path.is_file():
-            raise UserError(f"model YAML not found: {path}")
-        m = _SCALED.match(path.stem)
-        return path, (m.group("scale") if m else None), path.stem
+    if name.endswith((".yaml", ".yml")) or os.path.isfile(name):  # os.path: False for a name too long
+        path = shipped_config(name, "models")
+        if path is not None:
+            m = _SCALED.match(path.stem)
+            return path, (m.group("scale") if m else None), path.stem
+        zoo = _zoo_entry(Path(name).stem) if len(Path(name).parts) == 1 else None
+        if zoo is None:
+            raise UserError(f"model YAML not found: {name} (nor a shipped model YAML or zoo name + .yaml; "
+                            f"known: {', '.join(list_models())})")
+        return zoo
+    zoo = _zoo_entry(name)
+    if zoo is None:
+        raise UserError(f"unknown model {aliases().get(name, name)!r}; known: {', '.join(list_models())}")
+    return zoo
+
+
+def _zoo_entry(name):
+    """(yaml path, scale, name) of a zoo name or alias; None when the zoo has no such model."""
     name = aliases().get(name, name)
     exact = MODELS_DIR / f"{name}.yaml"
-    if exact.is_file():
+    if os.path.isfile(exact):
         return exact, None, name
     m = _SCALED.match(name)
     if m:
         path = MODELS_DIR / f"{m.group('family')}{m.group('rest')}.yaml"
-        if path.is_file():
+        if os.path.isfile(path):
             return path, m.group("scale"), name
-    raise UserError(f"unknown model {name!r}; known: {', '.join(list_models())}")
+    return None
 
 
 def list_models():
