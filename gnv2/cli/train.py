@@ -33,7 +33,10 @@ def _value(text):
 
 
 def add_arguments(parser):
-    parser.add_argument("--model", default="yolov8n", help="zoo name, model YAML or weights .pt (default yolov8n)")
+    parser.add_argument("--model", default="yolov8n",
+                        help="zoo name, model YAML or weights .pt (default yolov8n); a .pt of other classes than the "
+                             "data's is fine-tuned: its architecture rebuilt for the data's classes, its tensors that "
+                             "fit transferred (the count printed, transfer.json)")
     parser.add_argument("--data", help="data.yaml of the dataset")
     parser.add_argument("--config", help="train YAML overriding configs/train/default.yaml")
     parser.add_argument("--resume", nargs="?", const=True, default=None, metavar="RUN_OR_PT",

@@ -55,7 +55,8 @@ def load_model(spec, names=None) -> LoadedModel:
         return LoadedModel(build_model(str(spec), nc=len(names) if names else None, names=names))
     if names is not None:
         if loaded.model.nc != len(names):
-            raise ConfigError(f"model has {loaded.model.nc} classes but the data has {len(names)}: {names}")
+            raise ConfigError(f"model has {loaded.model.nc} classes but the data has {len(names)}: {names} (to "
+                              f"fine-tune weights onto other classes: gnv2 train model=FILE.pt, class outputs rebuilt)")
         loaded.model.names = list(names)
     return loaded
 

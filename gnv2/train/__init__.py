@@ -62,6 +62,9 @@ def find_resume_checkpoint(resume, out="runs/train") -> Path:
 def train(model="yolov8n", data=None, config=None, resume=None, **overrides) -> Path:
     """Train ``model`` (zoo name, model YAML, weights .pt or a DetectionModel) on ``data`` (data.yaml).
 
+    A .pt of other classes than the data's is fine-tuned onto them: its architecture rebuilt for the data's
+    classes, its tensors transferred as ``weights`` (``gnv2.train.transfer.start_model``).
+
     ``config`` is an optional train YAML; ``overrides`` are hyper-parameters of configs/train/default.yaml.
     ``resume`` (True, a run folder or a last.pt) continues a stopped run with its saved config; only
     ``device`` and ``workers`` may be changed then.

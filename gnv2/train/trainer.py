@@ -23,7 +23,6 @@ from gnv2.eval.metrics import fitness, is_new_best
 from gnv2.eval.validate import evaluate
 from gnv2.models.io import read_checkpoint
 from gnv2.models.zoo import model_from_config
-from gnv2.runtime.loader import load_model
 from gnv2.train import checkpoint as ckpt_io
 from gnv2.train import ddp
 from gnv2.train.config import resolved_paths
@@ -35,7 +34,7 @@ from gnv2.train.optim import (accumulation_steps, apply_warmup, auto_recipe, bui
                               lr_lambda, scaled_weight_decay, warmup_iters)
 from gnv2.train.records import LOSS_NAMES, RunFolder, epoch_row, next_run_dir
 from gnv2.train.reporting import write_final_report
-from gnv2.train.transfer import transfer_into
+from gnv2.train.transfer import start_model, transfer_into
 from gnv2.train.val_loss import PredictWithMaps, batch_loss
 from gnv2.utils.errors import ConfigError, UserError
 
@@ -119,7 +118,8 @@ class Trainer:
             model = model_from_config(json.loads(resumed["model_cfg"]), names=self.names,
                                       model_name=resumed.get("model_name"))
         else:
-            model = load_model(self.model_arg, names=self.names).model
+            # a .pt of other classes than the data's comes back rebuilt for them, itself the weights to transfer
+            model, self.cfg["weights"] = start_model(self.model_arg, self.names, self.cfg["weights"])
         model = model.to(self.device).train()
         if self.cuda and self.cfg["channels_last"]:
             model = model.to(memory_format=torch.channels_last)
@@ -235,6 +235,10 @@ class Trainer:
                 self.save_last(epoch, i + 1, partial=dict(loss_sum=loss_sum.clone(), count=count,
                                                            elapsed=time.time() - t0))
         bar.close()
+        end = (epoch + 1) * self.nb - 1
+        if self.last_opt_step < end:  # step on what the epoch accumulated: no epoch passes without a step
+            self.optimizer_step()     # (fewer batches than nbs/batch), and resume's epoch start holds
+            self.last_opt_step, self._stepped = end, False  # epoch end saves last.pt anyway
         return (loss_sum / max(count, 1)), time.time() - t0
 
     def train_step(self, batch, epoch, i):

@@ -5,16 +5,25 @@ very model being trained: YOLOv8s's neck and head are GNV2's, behind a different
 paired section by section (the backbone from its first row, the head from its first row, so a backbone
 of another length does not shift the neck's names), a row only with a row of the same module; inside a
 pair every tensor whose name and shape match is copied. For the same model that is every tensor. A new
-class count leaves only the class-logit convs of the head from scratch.
+class count leaves the head's class outputs from scratch: the logit convs, and the whole class branch
+where its hidden width follows the count (YOLOv8's max(c, min(nc, 100))).
+
+`train --model X.pt` with X of other classes than the data's (the reference user's `model=yolov8s.pt`)
+is that case: X's own architecture is built for the data's classes and X is transferred into it.
 """
 
+import copy
 import json
 import re
+from pathlib import Path
 
+from torch import nn
 from tqdm import tqdm
 
 from gnv2.models.io import read_checkpoint
-from gnv2.utils.errors import CheckpointError
+from gnv2.models.zoo import model_from_config
+from gnv2.runtime.loader import load_model
+from gnv2.utils.errors import CheckpointError, ConfigError
 from gnv2.utils.fileio import atomic_write_text
 
 _ROW_KEY = re.compile(r"^layers\.(\d+)\.(.+)$")
@@ -68,6 +77,7 @@ def transfer_weights(model, path) -> dict:
         per_row[row] = (done + (key in copied), total + 1)
     return {
         "weights": str(path), "source_model": ckpt.get("model_name"), "transferred": len(copied), "tensors": len(target),
+        "source_nc": json.loads(ckpt["model_cfg"]).get("nc"), "nc": model.nc,
         "rows_from_scratch": sorted(r for r, (done, _) in per_row.items() if done == 0),
         "rows_in_part": sorted(r for r, (done, total) in per_row.items() if 0 < done < total),
     }
@@ -82,11 +92,32 @@ def describe(report) -> str:
         line += f" ({_rows_text(scratch)})"
     if part:
         line += f", {len(part)} in part ({_rows_text(part)})"
+    if report.get("source_nc") not in (None, report.get("nc")):
+        line += f"; class outputs new: {report['nc']} classes, the file has {report['source_nc']}"
     return line
 
 
 def _rows_text(rows):
     return ("row " if len(rows) == 1 else "rows ") + ", ".join(map(str, rows))
+
+
+def start_model(spec, names, weights=None):
+    """(the model ``train`` starts from, the weights file to transfer into it or None).
+
+    ``spec`` as load_model takes it. A ``.pt`` whose class count is not the data's is not refused but
+    fine-tuned: its own architecture built for ``names``, the file itself the weights to transfer (every
+    tensor but the class outputs). Anything else is load_model's, with ``weights`` as given."""
+    if isinstance(spec, nn.Module) or Path(str(spec)).suffix.lower() != ".pt":
+        return load_model(spec, names=names).model, weights
+    own = load_model(spec).model  # read, checked and built with its own classes
+    if own.nc == len(names):
+        return load_model(own, names=names).model, weights
+    if weights:
+        raise ConfigError(f"--model {spec} has {own.nc} classes but the data has {len(names)}: training starts "
+                          f"from its own tensors (class outputs rebuilt), which --weights {weights} would overwrite; "
+                          f"give --model {spec} alone, or --model {own.model_name} --weights {weights}")
+    cfg = dict(copy.deepcopy(own.yaml), nc=len(names))
+    return model_from_config(cfg, names=list(names), model_name=own.model_name), str(spec)
 
 
 def transfer_into(model, path, run) -> dict:
