@@ -19,5 +19,14 @@ def run(args):
     model, ckpt = convert_weights(args.weights, out)
     source = "reference checkpoint" if ckpt.get("converted_from") == "reference" else "gnv2 weights"
     print(f"{args.weights} ({source}): {model.model_name}, {model.nc} classes ({', '.join(model.names[:5])}"
-          f"{', ...' if model.nc > 5 else ''}), {len(ckpt['model'])} tensors -> {out}")
+          f"{', ...' if model.nc > 5 else ''}), {len(ckpt['model'])} tensors{_kept(model, ckpt)} -> {out}")
     return 0
+
+
+def _kept(model, ckpt):
+    """What else the file said that the .pt keeps: its trained size, a YOLOv10's decoding."""
+    size = (ckpt.get("config") or {}).get("imgsz")
+    said = [f"trained at {size}"] if size else []
+    if "end2end" in model.yaml:
+        said.append("end2end " + ("true: one-to-one top-k" if model.end2end else "false: one-to-many + NMS"))
+    return "".join(f", {s}" for s in said)

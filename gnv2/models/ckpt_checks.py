@@ -95,6 +95,8 @@ def _model_cfg(text):
             raise Refusal(f"model_cfg {section} is {kind(rows)}, expected rows [from, repeats, module, args]")
     if cfg.get("scale") is not None and not isinstance(cfg["scale"], str):
         raise Refusal(f"model_cfg scale is {kind(cfg['scale'])}, expected a str")
+    if cfg.get("end2end") is not None and not isinstance(cfg["end2end"], bool):
+        raise Refusal(f"model_cfg end2end is {kind(cfg['end2end'])}, expected true or false (a YOLOv10's decoding)")
     return cfg
 
 

@@ -67,10 +67,13 @@ def read_checkpoint(path):
 
 
 def _reference_weights(path):
-    """A reference-format file as (the gnv2 weights dict it converts to, its tensors as stored; the model)."""
-    model, state = reference_model(path)
+    """A reference-format file as (the gnv2 weights dict it converts to, its tensors as stored; the model).
+    The size its run trained at becomes ``config: {imgsz}``, as gnv2's runs record it (predict/export default)."""
+    model, state, imgsz = reference_model(path)
     ckpt = weights_dict(model, half=False)
     ckpt.update(model=state, converted_from="reference")
+    if imgsz is not None:
+        ckpt["config"] = {"imgsz": imgsz}
     check_weights(ckpt, path)
     return ckpt, model
 
@@ -125,5 +128,8 @@ def convert_weights(src, out):
     model, ckpt = load_weights(src)
     floats = [v for v in ckpt["model"].values() if v.is_floating_point()]
     half = bool(floats) and all(v.dtype == torch.float16 for v in floats)
-    save_weights(model, out, half=half, extra={"converted_from": ckpt.get("converted_from", FORMAT)})
+    extra = {"converted_from": ckpt.get("converted_from", FORMAT)}
+    if ckpt.get("converted_from") == "reference" and ckpt.get("config"):
+        extra["config"] = ckpt["config"]  # the trained size (a run's config otherwise stays with its run)
+    save_weights(model, out, half=half, extra=extra)
     return model, ckpt

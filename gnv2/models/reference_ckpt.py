@@ -187,6 +187,8 @@ class ReferenceModel:
     nc: int
     names: list = None
     hint: str = None  # the model name the file's own config gives (e.g. yolov8s)
+    imgsz: int = None  # the size its run trained at (train_args imgsz), when a valid one
+    end2end: bool = None  # YOLOv10: its own decoding (one-to-one top-k, or one-to-many + NMS when False)
 
 
 def module_tensors(obj, prefix="", out=None, depth=0):
@@ -222,19 +224,52 @@ def _hint(cfg):
     return found.group(1) if found else None
 
 
+def _train_args(ckpt) -> dict:
+    """The run's arguments a reference file saves (a dict, or a namespace's state); {} when none."""
+    args = ckpt.get("train_args") if isinstance(ckpt, dict) else None
+    state = args.pickle_state if isinstance(args, StandIn) else args
+    return state if isinstance(state, dict) else {}
+
+
+def _trained_size(value):
+    """train_args imgsz as one size (the reference trains square at the larger of a pair); None unless an int
+    or a pair of ints from 32 to 16384 (the stride is checked once the model is known)."""
+    sizes = list(value) if isinstance(value, (list, tuple)) and len(value) == 2 else [value]
+    if all(isinstance(v, int) and not isinstance(v, bool) and 32 <= v <= 16384 for v in sizes):
+        return max(sizes)
+    return None
+
+
+def _end2end(path, args, cfg, head):
+    """A YOLOv10 file's own decoding: train_args end2end, else its yaml's, else its head's; None when unsaid."""
+    for where, source in (("train_args", args), ("the model's yaml", cfg), ("its head", head)):
+        value = source.get("end2end")
+        if value is not None and not isinstance(value, bool):
+            raise CheckpointError(f"{path}: {where} end2end is {type(value).__name__} {value!r:.40}, expected true "
+                                  "or false")
+        if value is not None:
+            return value
+    return None
+
+
 def read_reference(path) -> ReferenceModel:
     """The model a reference checkpoint holds (its EMA when it has one, as the reference itself loads)."""
     path = Path(path)
-    model, attrs, nc, names = check_reference(load_reference_pickle(path), path)
+    ckpt = load_reference_pickle(path)
+    model, attrs, nc, names = check_reference(ckpt, path)
     try:
-        rows = tuple(type(m).__name__ for m in module_state(attrs["_modules"]["model"], "model")["_modules"].values())
+        modules = module_state(attrs["_modules"]["model"], "model")["_modules"]
+        rows = tuple(type(m).__name__ for m in modules.values())
+        head = module_state(list(modules.values())[-1], "the head") if modules else {}
         tensors = module_tensors(model)
     except Refusal as e:
         raise CheckpointError(f"{path}: refused: {e}") from None
     state = {"layers." + k[len("model."):]: v for k, v in tensors.items() if k.startswith("model.")}
     if not state:
         raise CheckpointError(f"{path}: its model has no tensors under 'model.'")
-    return ReferenceModel(state, rows, nc, names, _hint(attrs.get("yaml") or {}))
+    args, cfg = _train_args(ckpt), attrs.get("yaml") or {}
+    return ReferenceModel(state, rows, nc, names, _hint(cfg), _trained_size(args.get("imgsz")),
+                          _end2end(path, args, cfg, head))
 
 
 def _zoo_signature(name):
@@ -270,6 +305,13 @@ def match_zoo_model(ref: ReferenceModel, path="checkpoint"):
 
 
 def reference_model(path):
-    """(gnv2 model with the file's weights, the file's tensors under gnv2's names, as stored)."""
+    """(gnv2 model with the file's weights, the file's tensors under gnv2's names, as stored, the size its run
+    trained at or None). A YOLOv10 file's end2end is its model's (``model.yaml`` keeps it for the gnv2 .pt)."""
     ref = read_reference(path)
-    return match_zoo_model(ref, path), ref.state
+    model = match_zoo_model(ref, path)
+    if ref.end2end is not None and hasattr(model.head, "set_end2end"):
+        model.head.set_end2end(ref.end2end)
+        model.end2end = ref.end2end
+        model.yaml["end2end"] = ref.end2end
+    imgsz = ref.imgsz if ref.imgsz is not None and ref.imgsz % int(model.stride.max()) == 0 else None
+    return model, ref.state, imgsz

@@ -12,6 +12,12 @@ its published 8.7 / 25.1 GFLOPs (n / s) are thop counts of that graph. We keep t
 model, so ``gnv2 profile`` matches the published figures, and make ``fuse()`` -- the deploy form that export
 uses -- drop the one-to-many branch, as the reference's fuse does. ``head.eval_one2many = False`` skips the
 unused branch in an unfused eval model too (faster validation); outputs are identical either way.
+
+Which branch decodes is the model's ``end2end`` (True for gnv2's own YOLOv10 models, as the paper's): a
+checkpoint of the reference saved with ``end2end: False`` (its 8.4 releases) is decoded by the reference from
+the one-to-many branch plus NMS, so ``gnv2 convert`` records the flag in the model config and
+``set_end2end(False)`` makes the eval output (and ``fuse()``) the one-to-many branch's; every decoder reads
+``model.end2end`` to pick top-k or NMS.
 """
 
 import copy
@@ -144,7 +150,18 @@ class v10Detect(Detect):  # noqa: N801 (the name users know from YOLOv10 configs
             nn.Conv2d(c_mid, self.nc, 1),
         )
 
+    def set_end2end(self, flag):
+        """Decode with the one-to-one branch (top-k, no NMS) when ``flag``, else with the one-to-many one (NMS)."""
+        if not isinstance(flag, bool):
+            raise ValueError(f"end2end must be true or false, got {flag!r}")
+        self.end2end = flag
+
     def forward(self, x):
+        if not self.training and not self.end2end:  # a reference checkpoint's one-to-many decoding (docstring)
+            if self.cv2 is None:
+                raise RuntimeError("this v10Detect was fused for one-to-one decoding; end2end=False needs the "
+                                   "one-to-many branch")
+            return self.decode(self.forward_maps(x, self.cv2, self.cv3))
         # the one-to-one branch sees detached features: its gradients must not steer the shared neck
         one2one = self.forward_maps([xi.detach() for xi in x], self.one2one_cv2, self.one2one_cv3)
         if self.training:
@@ -161,6 +178,9 @@ class v10Detect(Detect):  # noqa: N801 (the name users know from YOLOv10 configs
         self.init_branch_biases(self.one2one_cv2, self.one2one_cv3)
 
     def fuse(self):
-        """Deploy form: only the one-to-one branch is kept (the one-to-many branch exists for training)."""
-        self.cv2 = self.cv3 = None
+        """Deploy form: only the branch that decodes is kept (one-to-one unless ``end2end`` is False)."""
+        if self.end2end:
+            self.cv2 = self.cv3 = None
+        else:
+            self.one2one_cv2 = self.one2one_cv3 = None
         return self

@@ -154,7 +154,7 @@ def loss_settings(hyp: dict) -> dict:
 def build_loss(model, hyp: dict) -> nn.Module:
     """The loss that matches ``model``'s head: dual assignment for end-to-end (YOLOv10) heads."""
     head = model.head
-    if getattr(model, "end2end", False):
+    if getattr(model, "end2end", False) or hasattr(head, "set_end2end"):  # YOLOv10, whichever branch decodes
         return DualAssignmentLoss(head.nc, head.stride, head.reg_max, o2o_anneal=hyp["o2o_anneal"],
                                   **loss_settings(hyp))
     return DetectionLoss(head.nc, head.stride, head.reg_max, **loss_settings(hyp))

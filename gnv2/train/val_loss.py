@@ -28,7 +28,9 @@ class PredictWithMaps(nn.Module):
             raw = self.model(x)
         finally:
             head.training = False
-        return head.decode(raw["one2one"] if isinstance(raw, dict) else raw), raw
+        if isinstance(raw, dict):  # YOLOv10: the branch its end2end decodes with (one-to-many when False)
+            return head.decode(raw["one2one" if self.model.end2end else "one2many"]), raw
+        return head.decode(raw), raw
 
 
 def batch_loss(loss_fn):
