@@ -56,11 +56,6 @@ class Detections:
         """The detections where the boolean (N,) ``keep`` is set."""
         return Detections(self.boxes[keep], self.scores[keep], self.classes[keep], self.names)
 
-    def join(self, other):
-        """These detections, then ``other``'s (same class names)."""
-        return Detections(np.concatenate([self.boxes, other.boxes]), np.concatenate([self.scores, other.scores]),
-                          np.concatenate([self.classes, other.classes]), self.names)
-
     def to_list(self):
         """JSON-ready rows: box, score, class index and name."""
         return [{"box": [round(float(v), 2) for v in b], "score": round(float(s), 4), "class": int(c),
@@ -181,9 +176,7 @@ class Detector:
         dets = candidates.subset(candidates.scores > self.conf)
         # the mask: the reported tracks and this frame's detections, so it never holds less than dynamic_mask's
         # (a new object before min_hits confirms it, a detection too weak to start a track)
-        boxes, cls = mask_boxes(tracked)
-        held = Detections(boxes, np.array([tb.score for tb in tracked], np.float64), cls, self.names).join(dets)
-        rects = unique_rows(reject_rects(held, classes, dilate))
+        rects = unique_rows(reject_rects(tracked_detections(tracked, self.names, dets), classes, dilate))
         return Tracks(tracked, dets, rects_mask(rects, np.shape(frame)), rects, float(t), self.names)
 
     def stream(self, source, classes=DYNAMIC_CLASSES, dilate=8, max_frames=None, reconnect=5, backoff=0.5,
@@ -283,6 +276,18 @@ def class_filter(detections, classes):
     if not wanted and unknown:
         raise UserError(f"classes {unknown} are not among the model's classes {detections.names}")
     return np.isin(detections.classes, sorted(wanted))
+
+
+def tracked_detections(tracked, names, detections=None):
+    """The reported tracks (``tracker.TrackedBox``), then ``detections`` if given, as one ``Detections``
+    (float64 boxes, as the tracker computes them) for the mask rules: what the mask holds while tracking."""
+    boxes, classes = mask_boxes(tracked)
+    scores = np.array([tb.score for tb in tracked], np.float64)
+    if detections is not None:
+        boxes = np.concatenate([boxes, np.asarray(detections.boxes, np.float64).reshape(-1, 4)])
+        classes = np.concatenate([classes, np.asarray(detections.classes, np.int64)])
+        scores = np.concatenate([scores, np.asarray(detections.scores, np.float64)])
+    return Detections(boxes, scores, classes, list(names))
 
 
 def reject_rects(detections, classes=DYNAMIC_CLASSES, dilate=8):

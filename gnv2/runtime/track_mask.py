@@ -4,26 +4,11 @@
 A track is reported from its ``min_hits``-th detection (at once on a stream's first frame) and only from a
 detection of score >= ``new_track``, so a new or a faint object is in the tracks' mask later than in the
 detections' one; pass the frame's ``detections`` at the deploy confidence and the mask holds both, so
-tracking only ever adds to what the detector alone would mask. A module of its own because ``detector``
-imports the tracker; examples/slam_frontend (``--replay``, ``--conf``) computes the same mask.
+tracking only ever adds to what the detector alone would mask (``detector.tracked_detections``, which
+``Detector.track`` uses too); examples/slam_frontend (``--replay``, ``--conf``) computes the same mask.
 """
 
-import numpy as np
-
-from gnv2.runtime.detector import DYNAMIC_CLASSES, Detections, dynamic_mask, reject_rects
-from gnv2.runtime.tracker import mask_boxes
-
-
-def tracked_detections(tracked, names, detections=None):
-    """The reported tracks, then ``detections`` if given, as one ``Detections`` (float64 boxes, as the tracker
-    computes them) for the mask rules."""
-    boxes, classes = mask_boxes(tracked)
-    scores = np.array([tb.score for tb in tracked], np.float64)
-    if detections is not None:
-        boxes = np.concatenate([boxes, np.asarray(detections.boxes, np.float64).reshape(-1, 4)])
-        classes = np.concatenate([classes, np.asarray(detections.classes, np.int64)])
-        scores = np.concatenate([scores, np.asarray(detections.scores, np.float64)])
-    return Detections(boxes, scores, classes, list(names))
+from gnv2.runtime.detector import DYNAMIC_CLASSES, dynamic_mask, reject_rects, tracked_detections
 
 
 def tracked_mask(tracked, frame_shape, names, classes=DYNAMIC_CLASSES, dilate=8, detections=None):
