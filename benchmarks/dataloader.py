@@ -1,20 +1,23 @@
 """Images per second of the training data pipeline (mosaic on, imgsz 640, batch 16), and where the time goes.
 
 Default: 0 and 2 workers over --batches batches, with the share of decoding (read + resize), mosaic paste,
-affine warp, HSV/flip and collate (wrappers around the stage functions in one process, so every call is
-counted; the worker run is timed end to end only). The images are decoded each time here (cache none), to
-show the cost of each stage.
+affine warp, HSV, flips and collate (wrappers around the stage functions in one process, so every call is
+counted; the worker run is timed end to end only). Cache none here, to show the cost of each stage: each
+process keeps only its last 8 batches' decodes (gnv2.datasets.image_cache.DecodeMemo).
 
 --reference ../shared/bench/reference.sh: gnv2 beside the reference implementation on the same images, each
 in a fresh process as a training run would use it (gnv2 with its default image cache, 2 workers), both
 timed the same way: full passes over the train split after the loader is built, images per second of
-each pass, median of --rounds passes; the two processes alternate twice. gnv2's figure with the time to
-build its loader (indexing and, when the cache is on, decoding every image once) is printed beside it.
+each pass, median of --rounds passes; the two processes alternate --pairs times (2). gnv2's figure with
+the time to build its loader (indexing and, when the cache is on, decoding every image once) is printed
+beside it.
+``--cache auto none`` measures both settings in one run: gnv2 at its default image cache, and with the
+cache off as the reference runs at its defaults (cache=False; both keep a bounded buffer of recent decodes).
 
 Input: the real photos in ../shared/data/coco256 when present, else a synthetic barn set at 640.
 
     .venv/bin/python benchmarks/dataloader.py [--batches 12] [--imgsz 640] [--batch 16]
-    .venv/bin/python benchmarks/dataloader.py --reference ../shared/bench/reference.sh
+    .venv/bin/python benchmarks/dataloader.py --reference ../shared/bench/reference.sh [--cache auto none]
 """
 
 import argparse
@@ -85,7 +88,7 @@ def passes(args):
     cfg = load_data_config(args.data)
     t = time.perf_counter()
     loader = build_dataloader(cfg["train"], cfg["names"], args.imgsz, args.batch, augment=True,
-                              hyp=load_defaults(), workers=args.workers, shuffle=True, seed=0, cache=args.cache)
+                              hyp=load_defaults(), workers=args.workers, shuffle=True, seed=0, cache=args.cache[0])
     build = time.perf_counter() - t
     rates = []
     for epoch in range(args.rounds):
@@ -106,21 +109,25 @@ def compare(args):
         raise SystemExit(f"--reference needs the real images of {COCO256}")
     common = ["--data", str(data), "--imgsz", str(args.imgsz), "--batch", str(args.batch),
               "--workers", str(args.workers)]
-    jobs = {"gnv2": [sys.executable, __file__, "--passes", "--rounds", str(args.rounds), "--cache", args.cache],
-            "reference": ["bash", args.reference, "dataloader", "--rounds", str(args.rounds)]}
-    got = {}
-    for r in range(2):
-        for impl in (("reference", "gnv2") if r == 0 else ("gnv2", "reference")):
-            out = subprocess.run(jobs[impl] + common, check=True, capture_output=True, text=True).stdout
-            res = json.loads([x for x in out.splitlines() if x.startswith("{")][-1])
-            got.setdefault(impl, []).append(res)
-            more = (f", loader built in {res['build_s']:.1f} s (cache {'on' if res['cached'] else 'off'}), "
-                    f"first pass with the build {res['first_pass_with_build_img_per_s']:.1f} img/s"
-                    if impl == "gnv2" else "")
-            print(f"{impl:>9}: passes {', '.join(f'{x:.1f}' for x in res['img_per_s_all'])} img/s{more}", flush=True)
-    med = {impl: statistics.median(x["img_per_s_median"] for x in rs) for impl, rs in got.items()}
-    print(f"coco256 train ({args.imgsz} px, batch {args.batch}, {args.workers} workers, mosaic on): gnv2 "
-          f"{med['gnv2']:.1f} img/s, reference {med['reference']:.1f} img/s -> {med['gnv2'] / med['reference']:.2f}x")
+    for cache in args.cache:
+        jobs = {"gnv2": [sys.executable, __file__, "--passes", "--rounds", str(args.rounds), "--cache", cache],
+                "reference": ["bash", args.reference, "dataloader", "--rounds", str(args.rounds)]}
+        got = {}
+        print(f"gnv2 cache {cache}, reference at its defaults (cache off):", flush=True)
+        for r in range(args.pairs):
+            for impl in (("reference", "gnv2") if r % 2 == 0 else ("gnv2", "reference")):
+                out = subprocess.run(jobs[impl] + common, check=True, capture_output=True, text=True).stdout
+                res = json.loads([x for x in out.splitlines() if x.startswith("{")][-1])
+                got.setdefault(impl, []).append(res)
+                more = (f", loader built in {res['build_s']:.1f} s (cache {'on' if res['cached'] else 'off'}), "
+                        f"first pass with the build {res['first_pass_with_build_img_per_s']:.1f} img/s"
+                        if impl == "gnv2" else "")
+                print(f"{impl:>9}: passes {', '.join(f'{x:.1f}' for x in res['img_per_s_all'])} img/s{more}",
+                      flush=True)
+        med = {impl: statistics.median(x["img_per_s_median"] for x in rs) for impl, rs in got.items()}
+        print(f"coco256 train ({args.imgsz} px, batch {args.batch}, {args.workers} workers, mosaic on, gnv2 cache "
+              f"{cache}): gnv2 {med['gnv2']:.1f} img/s, reference {med['reference']:.1f} img/s -> "
+              f"{med['gnv2'] / med['reference']:.2f}x", flush=True)
 
 
 def cpu_model():
@@ -138,7 +145,9 @@ def main():
     p.add_argument("--reference", help="../shared/bench/reference.sh: compare with the reference implementation")
     p.add_argument("--workers", type=int, default=2)
     p.add_argument("--rounds", type=int, default=3)
-    p.add_argument("--cache", default=load_defaults()["cache"], help="gnv2's image cache for --reference")
+    p.add_argument("--pairs", type=int, default=2, help="--reference: alternations of the two processes")
+    p.add_argument("--cache", nargs="+", default=[load_defaults()["cache"]],
+                   help="gnv2's image cache for --reference; several (auto none) measure each in turn")
     p.add_argument("--passes", action="store_true", help=argparse.SUPPRESS)
     p.add_argument("--data", help=argparse.SUPPRESS)
     args = p.parse_args()
@@ -152,7 +161,8 @@ def main():
         images, names, source = _input_images(tmp)
         print(f"input: {len(images)} images, {source}; imgsz {args.imgsz}, batch {args.batch}, mosaic on")
         totals = defaultdict(float)
-        originals = {k: getattr(pipeline, k) for k in ("mosaic4", "random_affine", "augment_hsv")}
+        originals = {k: getattr(pipeline, k) for k in ("paste_tiles", "apply_affine", "augment_hsv", "flip_lr",
+                                                       "flip_ud")}
         for key, fn in originals.items():
             setattr(pipeline, key, _timed(fn, key, totals))
         try:
@@ -163,15 +173,16 @@ def main():
         ips2, _ = _run(images, names, args, 2)
         print(f"workers 0: {ips0:7.1f} images/s")
         print(f"workers 2: {ips2:7.1f} images/s  ({ips2 / ips0:.2f}x)")
-        labels = {"decode": "decode (read + resize)", "mosaic4": "mosaic paste", "random_affine": "affine warp",
-                  "augment_hsv": "HSV", "collate": "collate"}
+        labels = {"decode": "decode (memo, read, resize)", "paste_tiles": "mosaic paste (warp window)",
+                  "apply_affine": "affine warp", "augment_hsv": "HSV", "flip_lr": "flip lr", "flip_ud": "flip ud",
+                  "collate": "collate"}
         print("share of the single-process time:")
         for key, label in labels.items():
-            print(f"  {label:24s} {100 * totals[key] / wall0:5.1f} %")
-        mosaic_affine = totals["mosaic4"] + totals["random_affine"]  # tiles are decoded before the paste
-        print(f"  {'mosaic/affine together':24s} {100 * mosaic_affine / wall0:5.1f} %")
+            print(f"  {label:27s} {100 * totals[key] / wall0:5.1f} %")
+        mosaic_affine = totals["paste_tiles"] + totals["apply_affine"]  # tiles are decoded before the paste
+        print(f"  {'mosaic/affine together':27s} {100 * mosaic_affine / wall0:5.1f} %")
         rest = wall0 - sum(totals[k] for k in labels)
-        print(f"  {'other (flip, sampler)':24s} {100 * rest / wall0:5.1f} %")
+        print(f"  {'other (boxes, sampler)':27s} {100 * rest / wall0:5.1f} %")
     return 0
 
 

@@ -22,6 +22,13 @@ def resize_long_side(image, size: int, interpolation=cv2.INTER_LINEAR):
     return image, r
 
 
+def letterbox_pads(hw, size: int):
+    """(left, top, right, bottom) padding that centres an (h, w) image in a ``size`` square."""
+    h, w = hw
+    left, top = (size - w) // 2, (size - h) // 2
+    return left, top, size - w - left, size - h - top
+
+
 def letterbox(image, boxes, size: int, pad_value: int = PAD_VALUE):
     """Fit ``image`` into a ``size`` x ``size`` square keeping its aspect ratio, padding centred.
 
@@ -29,9 +36,7 @@ def letterbox(image, boxes, size: int, pad_value: int = PAD_VALUE):
     ``(p - pad) / ratio``: the ``ratio_pad`` that evaluation needs to score in original pixels.
     """
     image, r = resize_long_side(image, size)
-    h, w = image.shape[:2]
-    left, top = (size - w) // 2, (size - h) // 2
-    right, bottom = size - w - left, size - h - top
+    left, top, right, bottom = letterbox_pads(image.shape[:2], size)
     if top or bottom or left or right:
         image = cv2.copyMakeBorder(image, top, bottom, left, right, cv2.BORDER_CONSTANT,
                                    value=(pad_value,) * 3)
@@ -93,16 +98,55 @@ def box_candidates(before, after, scale=1.0, min_side=2.0, min_area_ratio=0.1, m
     return (w1 > min_side) & (h1 > min_side) & (area_ratio > min_area_ratio) & (aspect < max_aspect)
 
 
-def random_affine(image, boxes, classes, rng, out_size: int, hyp: dict):
-    """Warp ``image`` (any size) to ``out_size`` square with a random affine; drop boxes that lose out."""
-    h, w = image.shape[:2]
+def draw_affine(rng, in_wh, out_size: int, hyp: dict):
+    """``affine_matrix`` with the ranges of ``hyp``, for an ``in_wh`` picture warped to ``out_size`` square."""
+    return affine_matrix(rng, in_wh, (out_size, out_size), hyp["degrees"], hyp["translate"], hyp["scale"],
+                         hyp["shear"], hyp["perspective"])
+
+
+def apply_affine(image, boxes, classes, matrix, s, out_size: int, offset=(0, 0)):
+    """Warp with a drawn ``matrix``; drop boxes that lose out (``box_candidates`` against scale ``s``).
+
+    ``offset`` is where ``image`` sits in the picture the matrix was drawn for (boxes are in that
+    picture's pixels): a mosaic passes only the part of its canvas the warp reads, a letterbox its
+    unpadded image. The paste or pad is folded into the one warp; outside ``image`` is the pad grey,
+    as it was on the whole picture.
+    """
     out_wh = (out_size, out_size)
-    matrix, s = affine_matrix(rng, (w, h), out_wh, hyp["degrees"], hyp["translate"], hyp["scale"], hyp["shear"],
-                              hyp["perspective"])
-    image = warp_image(image, matrix, out_wh)
+    shift = np.array([[1, 0, offset[0]], [0, 1, offset[1]], [0, 0, 1]], np.float64)
+    image = warp_image(image, matrix @ shift if any(offset) else matrix, out_wh)
     new_boxes = warp_boxes(boxes, matrix, out_wh)
     keep = box_candidates(boxes, new_boxes, scale=s)
     return image, new_boxes[keep], classes[keep]
+
+
+def random_affine(image, boxes, classes, rng, out_size: int, hyp: dict):
+    """Warp ``image`` (any size) to ``out_size`` square with a random affine; drop boxes that lose out."""
+    h, w = image.shape[:2]
+    matrix, s = draw_affine(rng, (w, h), out_size, hyp)
+    return apply_affine(image, boxes, classes, matrix, s, out_size)
+
+
+def source_window(matrix, out_wh, in_wh, margin: int = 2):
+    """(x1, y1, x2, y2): the integer window of an ``in_wh`` picture that warping by ``matrix`` reads.
+
+    The output's corners mapped back, plus ``margin`` pixels for the interpolation; the whole picture
+    when the inverse is not finite or a corner falls behind the perspective horizon.
+    """
+    w, h = in_wh
+    out_w, out_h = out_wh
+    corners = np.array([[0, 0, 1], [out_w, 0, 1], [0, out_h, 1], [out_w, out_h, 1]], np.float64)
+    try:
+        back = corners @ np.linalg.inv(matrix).T
+    except np.linalg.LinAlgError:  # a degenerate draw (scale 0): OpenCV decides what it reads
+        return 0, 0, w, h
+    if not np.all(np.isfinite(back)) or np.any(back[:, 2] <= 1e-9):
+        return 0, 0, w, h
+    xy = back[:, :2] / back[:, 2:3]
+    x1, y1 = np.floor(xy.min(0)).astype(int) - margin
+    x2, y2 = np.ceil(xy.max(0)).astype(int) + margin
+    x1, y1, x2, y2 = max(x1, 0), max(y1, 0), min(x2, w), min(y2, h)
+    return (x1, y1, x2, y2) if x2 > x1 and y2 > y1 else (0, 0, 1, 1)
 
 
 def flip_lr(image, boxes):
@@ -110,7 +154,7 @@ def flip_lr(image, boxes):
     w = image.shape[1]
     out = boxes.copy()
     out[:, 0], out[:, 2] = w - boxes[:, 2], w - boxes[:, 0]
-    return np.ascontiguousarray(image[:, ::-1]), out
+    return cv2.flip(image, 1), out  # 15x faster than a contiguous copy of image[:, ::-1], same bytes
 
 
 def flip_ud(image, boxes):
@@ -118,4 +162,4 @@ def flip_ud(image, boxes):
     h = image.shape[0]
     out = boxes.copy()
     out[:, 1], out[:, 3] = h - boxes[:, 3], h - boxes[:, 1]
-    return np.ascontiguousarray(image[::-1]), out
+    return cv2.flip(image, 0), out

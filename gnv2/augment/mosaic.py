@@ -32,23 +32,44 @@ def _tile_windows(h, w, xc, yc, quadrant, canvas):
     return (x1, y1, x2, y2), (sx1, sy1, sx1 + (x2 - x1), sy1 + (y2 - y1))
 
 
-def mosaic4(tiles, size: int, centre, pad_value: int = PAD_VALUE):
-    """Paste four (image, boxes, classes) tiles around ``centre`` on a 2S canvas.
+def mosaic_layout(tiles, size: int, centre):
+    """Where each tile goes: [(canvas window, image window), ...], and all boxes in canvas pixels.
 
     Tiles are expected resized to long side S. Boxes are shifted by each tile's offset and clipped
-    to the canvas (a tile is only ever cut by the canvas edge, so that clip is exact).
-    Returns (canvas, boxes, classes).
+    to the 2S canvas (a tile is only ever cut by the canvas edge, so that clip is exact).
+    Returns (windows, boxes, classes).
     """
     canvas_size = 2 * size
     xc, yc = centre
-    canvas = np.full((canvas_size, canvas_size, 3), pad_value, np.uint8)
-    all_boxes, all_classes = [], []
+    windows, all_boxes, all_classes = [], [], []
     for quadrant, (image, boxes, classes) in enumerate(tiles):
         h, w = image.shape[:2]
         (x1, y1, x2, y2), (sx1, sy1, sx2, sy2) = _tile_windows(h, w, xc, yc, quadrant, canvas_size)
-        canvas[y1:y2, x1:x2] = image[sy1:sy2, sx1:sx2]
+        windows.append(((x1, y1, x2, y2), (sx1, sy1, sx2, sy2)))
         offset = np.array([x1 - sx1, y1 - sy1, x1 - sx1, y1 - sy1], np.float32)
         all_boxes.append(boxes + offset)
         all_classes.append(classes)
     boxes = clip_boxes(np.concatenate(all_boxes).reshape(-1, 4), (canvas_size, canvas_size))
-    return canvas, boxes.astype(np.float32), np.concatenate(all_classes).astype(np.int64)
+    return windows, boxes.astype(np.float32), np.concatenate(all_classes).astype(np.int64)
+
+
+def paste_tiles(tiles, windows, region, pad_value: int = PAD_VALUE):
+    """The ``region`` (x1, y1, x2, y2) of the mosaic canvas: only the tile pixels that fall inside it."""
+    rx1, ry1, rx2, ry2 = region
+    out = np.full((ry2 - ry1, rx2 - rx1, 3), pad_value, np.uint8)
+    for (image, _, _), ((x1, y1, x2, y2), (sx1, sy1, _, _)) in zip(tiles, windows):
+        ix1, iy1, ix2, iy2 = max(x1, rx1), max(y1, ry1), min(x2, rx2), min(y2, ry2)
+        if ix2 > ix1 and iy2 > iy1:
+            out[iy1 - ry1:iy2 - ry1, ix1 - rx1:ix2 - rx1] = image[sy1 + iy1 - y1:sy1 + iy2 - y1,
+                                                                  sx1 + ix1 - x1:sx1 + ix2 - x1]
+    return out
+
+
+def mosaic4(tiles, size: int, centre, pad_value: int = PAD_VALUE):
+    """Paste four (image, boxes, classes) tiles around ``centre`` on the whole 2S canvas.
+
+    Returns (canvas, boxes, classes). The train pipeline pastes only the window its warp reads
+    (``paste_tiles`` with ``geometry.source_window``); this full canvas is the picture that window is cut from.
+    """
+    windows, boxes, classes = mosaic_layout(tiles, size, centre)
+    return paste_tiles(tiles, windows, (0, 0, 2 * size, 2 * size), pad_value), boxes, classes

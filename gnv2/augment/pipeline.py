@@ -8,8 +8,9 @@ per sample, so the same (seed, epoch, index) always gives the same output whatev
 import numpy as np
 
 from gnv2.augment.color import augment_hsv, hsv_gains
-from gnv2.augment.geometry import flip_lr, flip_ud, letterbox, random_affine
-from gnv2.augment.mosaic import mosaic4, mosaic_centre
+from gnv2.augment.geometry import apply_affine, draw_affine, flip_lr, flip_ud, letterbox, letterbox_pads, \
+    resize_long_side, source_window
+from gnv2.augment.mosaic import mosaic_centre, mosaic_layout, paste_tiles
 from gnv2.utils.defaults import load_defaults
 
 
@@ -19,18 +20,29 @@ def resolve_hyp(hyp=None) -> dict:
 
 
 def mosaic_sample(load, index, n, rng, size, hyp):
-    """Mosaic of ``index`` and three random others, warped to S x S."""
+    """Mosaic of ``index`` and three random others, warped to S x S.
+
+    The warp is drawn first so that only the window of the 2S canvas it reads is pasted (a third of the
+    canvas on average), and the paste offset is folded into that one warp.
+    """
     others = rng.integers(0, n, 3)
     tiles = [load(int(j)) for j in (index, *others)]
-    canvas, boxes, classes = mosaic4(tiles, size, mosaic_centre(rng, size))
-    return random_affine(canvas, boxes, classes, rng, size, hyp)
+    windows, boxes, classes = mosaic_layout(tiles, size, mosaic_centre(rng, size))
+    canvas_wh = (2 * size, 2 * size)
+    matrix, s = draw_affine(rng, canvas_wh, size, hyp)
+    region = source_window(matrix, (size, size), canvas_wh)
+    return apply_affine(paste_tiles(tiles, windows, region), boxes, classes, matrix, s, size, offset=region[:2])
 
 
 def single_sample(load, index, rng, size, hyp):
-    """One image, letterboxed to S x S, then warped (the path once mosaic is closed)."""
+    """One image, letterboxed to S x S, then warped (the path once mosaic is closed): the padding is
+    folded into the warp rather than painted first."""
     image, boxes, classes = load(index)
-    image, boxes, _, _ = letterbox(image, boxes, size)
-    return random_affine(image, boxes, classes, rng, size, hyp)
+    image, r = resize_long_side(image, size)
+    left, top, _, _ = letterbox_pads(image.shape[:2], size)
+    boxes = boxes * np.float32(r) + np.array([left, top, left, top], np.float32)
+    matrix, s = draw_affine(rng, (size, size), size, hyp)
+    return apply_affine(image, boxes, classes, matrix, s, size, offset=(left, top))
 
 
 def geometric_sample(load, index, n, rng, size, hyp, mosaic: bool):
@@ -53,7 +65,7 @@ def train_sample(load, index, n, rng, size, hyp, mosaic=True):
     if hyp["mixup"] > 0 and rng.random() < hyp["mixup"]:
         other = geometric_sample(load, int(rng.integers(0, n)), n, rng, size, hyp, mosaic)
         image, boxes, classes = mixup((image, boxes, classes), other, rng)
-    image = augment_hsv(image, hsv_gains(rng, hyp["hsv_h"], hyp["hsv_s"], hyp["hsv_v"]))
+    image = augment_hsv(image, hsv_gains(rng, hyp["hsv_h"], hyp["hsv_s"], hyp["hsv_v"]), inplace=True)
     if rng.random() < hyp["fliplr"]:
         image, boxes = flip_lr(image, boxes)
     if rng.random() < hyp["flipud"]:

@@ -12,6 +12,7 @@ available, ``ram`` always, ``none`` never.
 
 import logging
 import os
+from collections import OrderedDict
 from concurrent.futures import ThreadPoolExecutor
 from pathlib import Path
 
@@ -65,3 +66,39 @@ def fill_cache(load, n: int, threads=None, desc="caching images", progress=True)
     with ThreadPoolExecutor(threads) as pool:
         return list(tqdm(pool.map(one, range(n)), total=n, desc=desc, leave=False, disable=not progress,
                          dynamic_ncols=True))
+
+
+class DecodeMemo:
+    """The last ``capacity`` images this process decoded, for when the whole set is not cached.
+
+    A mosaic reads four images per sample, so without a cache an epoch decodes each file about four
+    times; a worker that keeps the images it decoded lately (the reference keeps such a buffer too)
+    decodes a file again only once it has dropped out. Which images a sample uses never depends on the
+    memo, so batches stay the same with any worker count; only the time to make them changes.
+    """
+
+    def __init__(self, capacity: int):
+        self.capacity, self.items = int(capacity), OrderedDict()
+
+    def get(self, index: int, decode):
+        """``decode(index)``, or the read-only array kept from an earlier call."""
+        image = self.items.get(index)
+        if image is not None:
+            self.items.move_to_end(index)
+            return image
+        image = decode(index)
+        if self.capacity > 0:
+            image.flags.writeable = False
+            self.items[index] = image
+            if len(self.items) > self.capacity:
+                self.items.popitem(last=False)
+        return image
+
+
+def memo_capacity(want: int, image_bytes: int, processes: int = 1) -> int:
+    """``want`` images per process, fewer when ``processes`` such memos would take more than the
+    share of available memory that ``cache: auto`` may use."""
+    free = available_bytes()
+    if free is None:
+        return int(want)
+    return max(0, min(int(want), int(AUTO_FRACTION * free / (max(processes, 1) * max(image_bytes, 1)))))

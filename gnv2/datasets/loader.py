@@ -5,9 +5,11 @@ import os
 import cv2
 import numpy as np
 import torch
-from torch.utils.data import DataLoader, DistributedSampler, Sampler
+from torch.utils.data import DataLoader, DistributedSampler, Sampler, get_worker_info
 
 from gnv2.datasets.dataset import YoloDataset
+
+MEMO_BATCHES = 8  # decoded images a process keeps without the image cache, in batches (see DecodeMemo)
 
 
 class ShuffleSampler(Sampler):
@@ -52,10 +54,30 @@ class EpochSampler(Sampler):
         return len(self.base)
 
 
+def _batch_tensor(shape):
+    """An empty uint8 tensor; in a worker its storage is shared memory from the start, so handing the
+    batch to the main process copies nothing (torch's own collate does the same)."""
+    if get_worker_info() is None:
+        return torch.empty(shape, dtype=torch.uint8)
+    new_shared = getattr(torch.UntypedStorage, "_new_shared", None)
+    if new_shared is None:  # a torch without it: moving the empty tensor costs one copy of it
+        return torch.empty(shape, dtype=torch.uint8).share_memory_()
+    return torch.empty(0, dtype=torch.uint8).set_(new_shared(int(np.prod(shape)))).view(shape)
+
+
 def collate(items):
-    """Stack items into the batch contract: images uint8 (B,3,S,S) RGB, targets (M,6) [i, cls, xyxy]."""
-    images = np.stack([it["image"] for it in items])  # (B, S, S, 3) BGR
-    images = torch.from_numpy(np.ascontiguousarray(images[..., ::-1].transpose(0, 3, 1, 2)))
+    """Stack items into the batch contract: images uint8 (B,3,S,S) RGB, targets (M,6) [i, cls, xyxy].
+
+    Each BGR HxWx3 image is copied once, straight into its RGB planes of the batch tensor.
+    """
+    h, w = items[0]["image"].shape[:2]
+    images = _batch_tensor((len(items), 3, h, w))
+    planes = images.numpy()
+    for k, it in enumerate(items):
+        image = it["image"]
+        if image.shape != (h, w, 3) or image.dtype != np.uint8:  # cv2.split would write elsewhere
+            raise ValueError(f"batch item {k}: image {image.shape} {image.dtype}, expected ({h}, {w}, 3) uint8")
+        cv2.split(image, [planes[k, 2], planes[k, 1], planes[k, 0]])
     counts = [len(it["classes"]) for it in items]
     index = np.repeat(np.arange(len(items), dtype=np.float32), counts)
     classes = np.concatenate([it["classes"] for it in items]).astype(np.float32)
@@ -84,14 +106,16 @@ def build_dataloader(images, names, imgsz, batch, augment: bool, hyp: dict = Non
     defaults to ``augment``. With world_size > 1 each rank reads its DistributedSampler share. ``cache``
     (auto | ram | none) keeps the decoded images in RAM (gnv2.datasets.image_cache).
     """
+    workers = max(0, min(int(workers), os.cpu_count() or 1, batch))
+    # a mosaic reads 4 images per sample: without the cache each process keeps its last 8 batches' decodes
     dataset = YoloDataset(images, names, imgsz=imgsz, augment=augment, hyp=hyp, seed=seed, cache_dir=cache_dir,
-                          cache=cache, cache_copies=world_size)
+                          cache=cache, cache_copies=world_size, memo_images=MEMO_BATCHES * batch if augment else 0,
+                          memo_copies=world_size * max(workers, 1))
     shuffle = augment if shuffle is None else shuffle
     if world_size > 1:
         base = DistributedSampler(dataset, num_replicas=world_size, rank=rank, shuffle=shuffle, seed=seed)
     else:
         base = ShuffleSampler(len(dataset), shuffle, seed)
-    workers = max(0, min(int(workers), os.cpu_count() or 1, batch))
     return DataLoader(
         dataset,
         batch_size=batch,
