@@ -1,11 +1,15 @@
 """Seconds per training step, gnv2 beside the reference YOLOv8 implementation, measured in one run here.
 
 One step on a fixed batch: forward, loss (task-aligned assignment + CIoU + DFL), backward, gradient clip
-10, SGD step, EMA update; data loading excluded. Each measurement is a fresh process (gnv2's as `gnv2 train`
+10, SGD step, EMA update; data loading excluded. gnv2's step runs as `gnv2 train` runs it: a channels-last
+batch (``channels_last: true``) and, per ``--precisions``, FP32 or BF16 autocast (what ``amp: true`` takes on a
+CPU with native BF16; bf16 is skipped, with a line saying so, on a CPU without it). The reference trains in
+FP32 on the CPU (its AMP is CUDA-only), so it is timed once per round. Each measurement is a fresh process (gnv2's as `gnv2 train`
 starts: short OpenMP spin, freed memory kept for reuse, the conv kernels --conv-kernel names; the reference's through
 ../shared/bench/reference.sh, as its users run it), and the two alternate over ``--rounds`` rounds so that
 machine noise hits both alike. The ratio is the reference's median s/step over gnv2's (above 1: gnv2 is
-faster). Without --reference only gnv2 is timed and no ratio is printed.
+faster); then GNV2's s/step over YOLOv8s' per precision (below 1: GNV2 is cheaper) and each model's BF16
+gain (FP32 s/step over BF16 s/step). Without --reference only gnv2 is timed and no reference ratio is printed.
 
     python benchmarks/train_step.py --reference ../shared/bench/reference.sh        # yolov8s and gnv2, b8 @ 320
     python benchmarks/train_step.py --models yolov8n --imgsz 160 --rounds 3
@@ -54,6 +58,7 @@ def worker(a):
     import torch
 
     from gnv2.models import build_model
+    from gnv2.train.amp import autocast, float_predictions
     from gnv2.train.ema import ModelEMA
     from gnv2.train.kernel_choice import apply_kernels, kernel_set
     from gnv2.train.loss import build_loss
@@ -64,6 +69,8 @@ def worker(a):
     model = build_model(a.model, nc=a.nc).train()
     loss_fn = build_loss(model, load_defaults())
     images, targets = fixed_batch(a.batch, a.imgsz, a.nc)
+    if a.channels_last:
+        images = images.contiguous(memory_format=torch.channels_last)
     choice = kernel_set(a.conv_kernel, "cpu")
     apply_kernels(model, choice)
     optimizer = build_optimizer(model, "SGD", lr=0.01, momentum=0.937, weight_decay=5e-4)
@@ -71,7 +78,9 @@ def worker(a):
     times = []
     for k in range(a.warmup + a.steps):
         t = time.perf_counter()
-        loss, _ = loss_fn(model(images), targets)
+        with autocast(a.precision, "cpu"):
+            preds = model(images)
+        loss, _ = loss_fn(float_predictions(preds), targets)
         loss.backward()
         torch.nn.utils.clip_grad_norm_(model.parameters(), 10.0, foreach=True)
         optimizer.step()
@@ -80,7 +89,13 @@ def worker(a):
         if k >= a.warmup:
             times.append(time.perf_counter() - t)
     print(json.dumps({"impl": "gnv2", "model": a.model, "s_per_step": statistics.median(times),
-                      "conv_kernel": choice, "threads": torch.get_num_threads()}))
+                      "conv_kernel": choice, "precision": a.precision, "threads": torch.get_num_threads()}))
+
+
+def has_native_bf16() -> bool:
+    from gnv2.utils.cpu import has_native_bf16 as native
+
+    return native()
 
 
 def run_json(cmd):
@@ -99,6 +114,11 @@ def main():
     ap.add_argument("--warmup", type=int, default=2)
     ap.add_argument("--rounds", type=int, default=3)
     ap.add_argument("--conv-kernel", default="direct", help="gnv2's conv kernels (default: direct, as gnv2 train)")
+    ap.add_argument("--precisions", nargs="+", default=["fp32", "bf16"], choices=["fp32", "bf16"],
+                    help="gnv2's step precisions (bf16 only where the CPU has native BF16)")
+    ap.add_argument("--channels-last", default=True, action=argparse.BooleanOptionalAction,
+                    help="channels-last batch, as gnv2 train's channels_last: true (default on)")
+    ap.add_argument("--precision", default="fp32", help=argparse.SUPPRESS)
     ap.add_argument("--worker", action="store_true", help=argparse.SUPPRESS)
     ap.add_argument("--model", help=argparse.SUPPRESS)
     a = ap.parse_args()
@@ -108,26 +128,42 @@ def main():
               "--warmup", str(a.warmup)]
     print(f"CPU: {cpu_model()}, {os.cpu_count()} cores; batch {a.batch}, imgsz {a.imgsz}, {a.steps} timed steps "
           f"after {a.warmup} per process, {a.rounds} interleaved rounds", flush=True)
+    precisions = [p for p in a.precisions if p == "fp32" or has_native_bf16()]
+    if precisions != a.precisions:
+        print("bf16: skipped, this CPU has no native BF16 (amx_bf16 / avx512_bf16 not in its flags)", flush=True)
+    layout = ["--channels-last" if a.channels_last else "--no-channels-last"]
     seconds = {}
     for r in range(a.rounds):
         for model in a.models:
-            jobs = [("gnv2", [sys.executable, __file__, "--worker", "--model", model,
-                              "--conv-kernel", a.conv_kernel] + common)]
+            jobs = [(f"gnv2 {p}", [sys.executable, __file__, "--worker", "--model", model, "--precision", p,
+                                   "--conv-kernel", a.conv_kernel] + layout + common) for p in precisions]
             if a.reference and model in REFERENCE_MODELS:
                 jobs.append(("reference", ["bash", a.reference, "train-step", "--model", model] + common))
             for impl, cmd in (jobs if r % 2 == 0 else jobs[::-1]):  # alternate who goes first
                 res = run_json(cmd)
                 seconds.setdefault((model, impl), []).append(res["s_per_step"])
-                extra = f" (conv_kernel {res['conv_kernel']})" if impl == "gnv2" else ""
+                extra = f" (conv_kernel {res['conv_kernel']})" if impl != "reference" else ""
                 print(f"round {r + 1}: {model:>8} {impl:>9} {res['s_per_step']:.3f} s/step{extra}", flush=True)
+    med = {key: statistics.median(ts) for key, ts in seconds.items()}
     print(f"\n{'model':>8} {'impl':>9} {'median s/step':>13} {'img/s':>6}  rounds")
     for (model, impl), ts in seconds.items():
-        med = statistics.median(ts)
-        print(f"{model:>8} {impl:>9} {med:13.3f} {a.batch / med:6.2f}  {', '.join(f'{t:.3f}' for t in ts)}")
+        print(f"{model:>8} {impl:>9} {med[(model, impl)]:13.3f} {a.batch / med[(model, impl)]:6.2f}  "
+              f"{', '.join(f'{t:.3f}' for t in ts)}")
+    print()
     for model in a.models:
-        if (model, "reference") in seconds:
-            ratio = statistics.median(seconds[(model, "reference")]) / statistics.median(seconds[(model, "gnv2")])
-            print(f"{model}: gnv2 speed = {ratio:.2f}x the reference's (reference s/step / gnv2 s/step)")
+        if (model, "reference") in med:
+            for p in precisions:
+                ratio = med[(model, "reference")] / med[(model, f"gnv2 {p}")]
+                print(f"{model}: gnv2 {p} speed = {ratio:.2f}x the reference's FP32 (reference s/step / gnv2 s/step)")
+    light, base = "gnv2", "yolov8s"
+    if light in a.models and base in a.models:
+        for p in precisions:
+            ratio = med[(light, f"gnv2 {p}")] / med[(base, f"gnv2 {p}")]
+            print(f"{p}: GNV2 step = {ratio:.2f}x gnv2's YOLOv8s step (GNV2 s/step / YOLOv8s s/step; target <= 1.0)")
+    if "bf16" in precisions and "fp32" in precisions:
+        for model in a.models:
+            gain = med[(model, "gnv2 fp32")] / med[(model, "gnv2 bf16")]
+            print(f"{model}: BF16 gain = {gain:.2f}x (FP32 s/step / BF16 s/step; target >= 1.5)")
     print(f"CPU: {cpu_model()}")
     return 0
 

@@ -34,16 +34,26 @@ class CBAM(SameChannels, nn.Module):
         self.mlp = nn.Sequential(nn.Conv2d(c, c_mid, 1, bias=False), nn.ReLU(), nn.Conv2d(c_mid, c, 1, bias=False))
         self.spatial = nn.Conv2d(2, 1, k, padding=k // 2, bias=False)
 
-    def gates(self, x):
-        """(channel gate (B, C, 1, 1), spatial gate (B, 1, H, W)), both in (0, 1)."""
-        channel = (self.mlp(self.avg(x)) + self.mlp(x.amax(dim=(2, 3), keepdim=True))).sigmoid()
+    def gated(self, x):
+        """(channel gate (B, C, 1, 1), spatial gate (B, 1, H, W), x * channel gate).
+
+        The shared MLP reads the average- and the max-pooled map side by side as one (B, C, 1, 2) map: one
+        pass of its two 1x1 convs instead of two (same weights, same sums per position), and the channel-gated
+        map is computed once for both the spatial gate and the output."""
+        pooled = torch.cat((self.avg(x), x.amax(dim=(2, 3), keepdim=True)), 3)
+        both = self.mlp(pooled)
+        channel = (both[..., :1] + both[..., 1:]).sigmoid()  # two slices + Add: OpenCV DNN 4.5 has no ReduceSum
         y = x * channel
         pooled = torch.cat((y.mean(1, keepdim=True), y.amax(1, keepdim=True)), 1)
-        return channel, self.spatial(pooled).sigmoid()
+        return channel, self.spatial(pooled).sigmoid(), y
+
+    def gates(self, x):
+        """(channel gate (B, C, 1, 1), spatial gate (B, 1, H, W)), both in (0, 1)."""
+        return self.gated(x)[:2]
 
     def forward(self, x):
-        channel, spatial = self.gates(x)
-        return x * channel * spatial
+        _, spatial, y = self.gated(x)
+        return y * spatial
 
 
 def eca_kernel_size(c, gamma=2, b=1):

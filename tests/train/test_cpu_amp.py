@@ -1,0 +1,114 @@
+"""amp on the CPU: BF16 autocast exactly where the CPU's flags say it computes BF16 natively, FP32 otherwise
+and with amp off; under BF16 only the forward is lower precision (BN statistics, loss, assigner, EMA FP32)."""
+
+import pytest
+import torch
+import yaml
+
+import gnv2.utils.cpu as cpu
+from gnv2.train import amp, train
+from gnv2.train import loss as loss_module
+from gnv2.train import trainer as trainer_module
+
+from tiny_recipe import TINY
+
+SAPPHIRE_RAPIDS = {"avx512f", "avx512_bf16", "amx_bf16", "amx_tile"}
+COOPER_LAKE = {"avx512f", "avx512_bf16"}
+SKYLAKE = {"avx2", "avx512f", "avx512bw"}
+ZEN3 = {"avx2", "fma"}
+
+
+@pytest.mark.parametrize("flags, expected", [(SAPPHIRE_RAPIDS, "bf16"), (COOPER_LAKE, "bf16"), ({"amx_bf16"}, "bf16"),
+                                             (SKYLAKE, "fp32"), (ZEN3, "fp32"), (set(), "fp32")])
+def test_cpu_precision_is_bf16_exactly_when_the_flags_name_native_bf16(flags, expected):
+    assert amp.train_precision(True, "cpu", flags) == expected
+    assert amp.train_precision(False, "cpu", flags) == "fp32"  # --amp false forces FP32
+
+
+def test_cuda_keeps_its_fp16_autocast_and_other_devices_fp32():
+    assert amp.train_precision(True, "cuda", set()) == "fp16"
+    assert amp.train_precision(False, "cuda", SAPPHIRE_RAPIDS) == "fp32"
+    assert amp.train_precision(True, "mps", SAPPHIRE_RAPIDS) == "fp32"
+
+
+def test_the_bf16_autocast_lowers_a_conv_and_float_predictions_restores_fp32():
+    conv = torch.nn.Conv2d(3, 4, 3)
+    x = torch.rand(1, 3, 8, 8)
+    with amp.autocast("bf16", "cpu"):
+        y = conv(x)
+    with amp.autocast("fp32", "cpu"):
+        z = conv(x)
+    assert y.dtype == torch.bfloat16 and z.dtype == torch.float32
+    back = amp.float_predictions({"one2many": [y, y], "one2one": (y,)})
+    assert [t.dtype for t in back["one2many"] + list(back["one2one"])] == [torch.float32] * 3
+    assert conv.weight.dtype == torch.float32
+
+
+def _fake_flags(monkeypatch, flags):
+    monkeypatch.setattr(cpu, "cpu_flags", lambda: frozenset(flags))
+
+
+@pytest.mark.parametrize("flags, amp_on, expected", [(SAPPHIRE_RAPIDS, False, "fp32"), (SKYLAKE, True, "fp32")])
+def test_train_records_fp32_without_native_bf16_or_with_amp_off(tiny_data, tmp_path, monkeypatch, capsys,
+                                                                 flags, amp_on, expected):
+    _fake_flags(monkeypatch, flags)
+    seen = []
+    monkeypatch.setattr(trainer_module, "float_predictions", lambda p: seen.append(p[0].dtype) or p)
+    run = train("yolov8n", str(tiny_data), out=str(tmp_path), name="r", amp=amp_on, val=False,
+                **dict(TINY, batch=16, nbs=16))
+    assert yaml.safe_load((run / "args.yaml").read_text())["precision"] == expected
+    assert set(seen) == {torch.float32}
+    printed = capsys.readouterr()
+    assert ("precision: fp32 (amp off)" if not amp_on else "precision: fp32 (no native BF16") in printed.out + printed.err
+
+
+def test_forced_bf16_runs_the_forward_in_bf16_and_keeps_bn_loss_assigner_and_ema_fp32(tiny_data, tmp_path,
+                                                                                        monkeypatch, capsys):
+    """The BF16 path on any CPU (its flags mocked): autocast emulates BF16 where the hardware lacks it."""
+    _fake_flags(monkeypatch, SAPPHIRE_RAPIDS)
+    raw, assigner_inputs, losses, layouts, kept = [], [], [], [], {}
+
+    def recording_float_predictions(preds):
+        raw.extend(p.dtype for p in preds)
+        return amp.float_predictions(preds)
+
+    def recording_assign(*args, **kw):
+        assigner_inputs.extend(a.dtype for a in args if isinstance(a, torch.Tensor) and a.is_floating_point())
+        return real_assign(*args, **kw)
+
+    real_assign, real_build_loss = loss_module.task_aligned_assign, trainer_module.build_loss
+
+    def recording_build_loss(model, cfg):
+        fn = real_build_loss(model, cfg)
+        model.register_forward_pre_hook(  # channels_last: true feeds a channels-last batch on the CPU too
+            lambda m, inp: layouts.append(inp[0].is_contiguous(memory_format=torch.channels_last)) if m.training else None)
+        fn.register_forward_hook(lambda m, inp, out: losses.append((out[0].dtype, out[1].dtype)))
+        return fn
+
+    real_after_train = trainer_module.Trainer.after_train
+
+    def keep_trainer(self):
+        kept["trainer"] = self
+        return real_after_train(self)
+
+    monkeypatch.setattr(trainer_module, "float_predictions", recording_float_predictions)
+    monkeypatch.setattr(loss_module, "task_aligned_assign", recording_assign)
+    monkeypatch.setattr(trainer_module, "build_loss", recording_build_loss)
+    monkeypatch.setattr(trainer_module.Trainer, "after_train", keep_trainer)
+    run = train("yolov8n", str(tiny_data), out=str(tmp_path), name="bf16", **TINY)
+
+    assert yaml.safe_load((run / "args.yaml").read_text())["precision"] == "bf16"
+    printed = capsys.readouterr()
+    assert "precision: bf16" in printed.out + printed.err
+    steps = 32 // TINY["batch"]
+    assert raw and set(raw) == {torch.bfloat16} and len(raw) == 3 * steps  # three maps per training step
+    assert assigner_inputs and set(assigner_inputs) == {torch.float32}
+    assert layouts == [True] * steps
+    assert losses and set(losses) == {(torch.float32, torch.float32)}
+    t = kept["trainer"]
+    bns = [m for m in t.model.modules() if isinstance(m, torch.nn.BatchNorm2d)]
+    assert bns and all(m.running_mean.dtype == m.running_var.dtype == torch.float32 for m in bns)
+    assert any(float(m.running_var.sub(1).abs().max()) > 1e-3 for m in bns)  # the statistics did move
+    assert all(p.dtype == torch.float32 for p in t.model.parameters())
+    ema = [v for v in t.ema.ema.state_dict().values() if v.is_floating_point()]
+    assert ema and all(v.dtype == torch.float32 for v in ema) and t.ema.updates == steps
