@@ -17,11 +17,11 @@ from pathlib import Path
 from gnv2.ablate.report import collect
 from gnv2.ablate.runner import _one_line
 from gnv2.ablate.state import LATENCY_FILE, read_latency, read_row
-from gnv2.export.bench import latency_setup, onnx_latency
+from gnv2.export.bench import latency_formats, latency_setup, onnx_latency
+from gnv2.runtime.formats import FORMATS
 from gnv2.runtime.loader import load_model
 from gnv2.utils.fileio import atomic_write_text, make_dirs
 
-FORMATS = ("onnx", "onnx-int8")
 
 
 def _trained_weights(folders, run_id):
@@ -72,7 +72,7 @@ def measure_latency(folders, out, int8=False, rounds=20, warmup=3, threads=None,
     folders = [Path(f) for f in folders]
     layout, states = collect(folders)
     targets = latency_targets(folders, layout, states)
-    formats = ["onnx"] + (["onnx-int8"] if int8 else [])
+    formats = latency_formats(int8)
     setup = latency_setup(threads, rounds, warmup)
     cached = read_latency(out)
     if _reusable(cached, setup, formats, targets):

@@ -13,6 +13,8 @@ def add_arguments(p):
 
 def run(args):
     from gnv2.models.io import convert_weights
+    from gnv2.runtime.card import describe
+    from gnv2.runtime.loader import load_model, model_card
     from gnv2.utils.checks import check_out_file, check_out_not_in_sources
 
     out = check_out_not_in_sources(check_out_file(args.out), [args.weights])
@@ -20,6 +22,7 @@ def run(args):
     source = "reference checkpoint" if ckpt.get("converted_from") == "reference" else "gnv2 weights"
     print(f"{args.weights} ({source}): {model.model_name}, {model.nc} classes ({', '.join(model.names[:5])}"
           f"{', ...' if model.nc > 5 else ''}), {len(ckpt['model'])} tensors{_kept(model, ckpt)} -> {out}")
+    print(f"deploy card: {describe(model_card(load_model(out)))}")  # what predict/export will use for it
     return 0
 
 

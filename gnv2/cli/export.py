@@ -1,20 +1,25 @@
-"""`gnv2 export --weights W --format onnx|onnx-opencv|onnx-fp16|onnx-int8|engine`: write a file, check parity."""
+"""`gnv2 export --weights W --format onnx|onnx-opencv|onnx-fp16|onnx-int8|engine|openvino|openvino-int8`:
+write a file (the table of formats, gnv2.runtime.formats), check parity."""
 
 
 def add_arguments(p):
-    from gnv2.export.exporter import FORMATS
+    from gnv2.runtime.formats import EXPORT_FORMATS
+    from gnv2.utils.defaults import load_deploy_defaults
 
+    deploy = load_deploy_defaults()  # the deploy card's fallbacks, stated once
     p.add_argument("--weights", required=True, help="gnv2 .pt weights (or a zoo name for random weights)")
-    p.add_argument("--format", default="onnx", choices=FORMATS, help="output format (default onnx)")
-    p.add_argument("--imgsz", type=int, default=None, help="square input size (default: the training size, else 640)")
+    p.add_argument("--format", default="onnx", choices=EXPORT_FORMATS, help="output format (default onnx)")
+    p.add_argument("--imgsz", type=int, default=None,
+                   help=f"square input size (default: the training size, else {deploy['imgsz']})")
     p.add_argument("--batch", type=int, default=1, help="batch size of the graph (default 1)")
     p.add_argument("--dynamic", action="store_true", help="dynamic batch and image size")
     p.add_argument("--opset", type=int, default=17, help="ONNX opset (default 17)")
     p.add_argument("--nms", action="store_true", help="append score filtering + NMS: output final detections")
-    p.add_argument("--conf", type=float, default=None,
-                   help="--nms score threshold (default: the best-F1 confidence saved with the weights, else 0.25)")
-    p.add_argument("--iou", type=float, default=0.7, help="--nms IoU threshold (default 0.7)")
-    p.add_argument("--max-det", type=int, default=300, help="--nms detections kept per image (default 300)")
+    p.add_argument("--conf", type=float, default=None, help="--nms score threshold (default: the best-F1 "
+                   f"confidence saved with the weights, else {deploy['conf']})")
+    p.add_argument("--iou", type=float, default=None, help=f"--nms IoU threshold (default {deploy['iou']})")
+    p.add_argument("--max-det", type=int, default=None,
+                   help=f"--nms detections kept per image (default {deploy['max_det']})")
     p.add_argument("--data", default=None, help="data YAML: INT8 calibration (and parity) images")
     p.add_argument("--calib", type=int, default=None, help="INT8 calibration frames (default 300)")
     p.add_argument("--quantize-head", action="store_true",

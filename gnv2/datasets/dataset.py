@@ -14,7 +14,7 @@ from torch.utils.data import Dataset
 from gnv2.augment.geometry import resize_long_side
 from gnv2.augment.pipeline import resolve_hyp, train_sample, val_sample
 from gnv2.datasets.cache import default_cache_file, index_samples
-from gnv2.datasets.image_cache import fill_cache, resized_bytes, wants_cache
+from gnv2.datasets.image_cache import DecodeMemo, fill_cache, memo_capacity, resized_bytes, wants_cache
 from gnv2.datasets.imageio import ImageDecodeError, jpeg_reduce_factor, read_image
 from gnv2.utils.errors import DataError
 
@@ -41,8 +41,8 @@ def _warn_skipped(records):
 class YoloDataset(Dataset):
     """Images of a YOLO-layout split with their labels; items follow the dataset-item contract."""
 
-    def __init__(self, images, names, imgsz=640, augment=False, hyp=None, seed=0, cache_dir=None,
-                 check_workers=None, cache="none", cache_copies=1):
+    def __init__(self, images, names, imgsz, augment=False, hyp=None, seed=0, cache_dir=None,
+                 check_workers=None, cache="none", cache_copies=1, memo_images=0, memo_copies=1):
         images = list(images)
         if not images:
             raise DataError("no images given to the dataset")
@@ -66,6 +66,9 @@ class YoloDataset(Dataset):
         self.images = None  # decoded, resized images when cached (see gnv2.datasets.image_cache)
         if wants_cache(cache, resized_bytes(self.shapes, self.imgsz), cache_copies):
             self.images = fill_cache(self.decode, len(self), desc=f"caching {len(self)} images")
+        # without the cache: each process keeps its last ``memo_images`` decodes (memo_copies processes)
+        want = 0 if self.images is not None else min(int(memo_images), len(self))
+        self.memo = DecodeMemo(memo_capacity(want, self.imgsz * self.imgsz * 3, memo_copies) if want else 0)
 
     def __len__(self):
         return len(self.files)
@@ -92,9 +95,9 @@ class YoloDataset(Dataset):
 
     def load(self, index: int):
         """Image ``index`` resized to long side S (cached or decoded) with its boxes in those pixels:
-        (image, boxes, classes). A cached image is read-only: augmentations make new arrays."""
+        (image, boxes, classes). A cached or memoised image is read-only: augmentations make new arrays."""
         h0, w0 = self.shapes[index]
-        image = self.images[index] if self.images is not None else self.decode(index)
+        image = self.images[index] if self.images is not None else self.memo.get(index, self.decode)
         r = self.imgsz / max(h0, w0)
         rows = self.labels[index]
         boxes = rows[:, 1:] * np.array([w0 * r, h0 * r, w0 * r, h0 * r], np.float32)

@@ -189,7 +189,7 @@ def _camera(rng, img):
     return np.clip(out, 0, 255).astype(np.uint8)
 
 
-def render_scene(seed: int, index: int, imgsz: int = 320):
+def render_scene(seed: int, index: int, imgsz: int):
     """One barn image and its boxes: (BGR uint8 image, classes (N,), boxes (N, 4) xyxy pixels)."""
     rng = np.random.default_rng([seed, index])
     horizon = int(imgsz * rng.uniform(0.3, 0.55))
@@ -221,7 +221,7 @@ def _prepare_out(out: Path):
                 f.unlink() if f.is_file() else f.rmdir()
 
 
-def generate(out_dir, n: int = 500, imgsz: int = 320, seed: int = 0, val_fraction: float = 0.2,
+def generate(out_dir, n: int = 500, *, imgsz: int, seed: int = 0, val_fraction: float = 0.2,
              workers: int = 4) -> Path:
     """Write ``n`` barn images with labels (``val_fraction`` of them held out as val, seeded) and a data.yaml."""
     if n < 1 or imgsz < 32:

@@ -1,14 +1,15 @@
-"""Latency of models x formats, measured side by side in one process.
+"""Latency of models x formats x image sizes, measured side by side in one process.
 
 Runners are timed round-robin (one frame each, in turn, ``runs`` times) so that load drifting on a
 shared machine hits every runner alike; warm-up calls are excluded. ONNX Runtime's idle threads sleep
 rather than spin (``spin=False``), else the sessions waiting for their turn slow the one running.
 Latency is the model call on a letterboxed real frame (preprocessing and NMS excluded, they are the
 same for every format). Achieved GFLOPS = the model's GFLOPs (gnv2.models.profile) at that size / median seconds.
+Formats come from the table (``gnv2.runtime.formats``); one whose runtime offers BF16 is timed at each
+precision this CPU computes natively (``gnv2.utils.cpu``), e.g. ``openvino:fp32`` and ``openvino:bf16``.
 """
 
 import json
-import platform
 import re
 import tempfile
 import time
@@ -20,22 +21,18 @@ import torch
 from gnv2.export.images import sample_frames
 from gnv2.runtime.backends import cpu_threads, deploy_copy, make_session
 from gnv2.runtime.detector import preprocess
+from gnv2.runtime.formats import BENCH_FORMATS, FORMATS, get_format, open_file
 from gnv2.runtime.loader import load_model
-from gnv2.utils.errors import UserError
+from gnv2.utils.cpu import cpu_model, has_native_bf16  # cpu_model: read from here by the grid and benchmarks
+from gnv2.utils.errors import UnsupportedError, UserError
 
-BENCH_FORMATS = ("torch", "onnx", "onnx-fp16", "onnx-int8")
 LATENCY_CALIB = 8  # INT8 calibration frames when only timing: the quantised graph's ops do not depend on them
 
 
-def cpu_model():
-    """The CPU's name ('model name' in /proc/cpuinfo, else platform.processor()): latency is only comparable on one."""
-    try:
-        for line in Path("/proc/cpuinfo").read_text().splitlines():
-            if line.lower().startswith("model name"):
-                return line.split(":", 1)[1].strip()
-    except OSError:
-        pass
-    return platform.processor() or platform.machine() or "unknown CPU"
+def latency_formats(int8=False):
+    """The formats the grid's latency columns and ``gnv2 profile --all`` time: FP32 ONNX, and its INT8 with
+    ``int8`` (names of the table of formats: a renamed entry fails here, not as a missing column)."""
+    return [get_format(f).name for f in ("onnx", *(("onnx-int8",) if int8 else ()))]
 
 
 def latency_setup(threads=None, runs=20, warmup=3):
@@ -71,15 +68,56 @@ class OnnxRunner:
         self.session.run(None, {self.name: x})
 
 
-def make_runner(model, fmt, imgsz, threads, workdir, calib, data):
+class BackendRunner:
+    """A format's own runner (the table's), opened on the CPU with sleeping idle threads, at ``precision``."""
+
+    def __init__(self, path, threads, precision=None):
+        self.path = Path(path)
+        self.backend = open_file(path, threads=threads, providers=["CPUExecutionProvider"], spin=False,
+                                 precision=precision)
+
+    def __call__(self, x):
+        self.backend.run(x)
+
+
+def make_runner(model, fmt, imgsz, threads, workdir, calib, data, precision=None):
     """A callable running one frame of ``model`` in ``fmt`` (exports into ``workdir`` first)."""
     if fmt == "torch":
         return TorchRunner(model)
     from gnv2.export.exporter import export
 
-    path = Path(workdir) / f"{model.model_name.replace('/', '_')}_{fmt}.onnx"
-    export(model, fmt, imgsz=imgsz, out=path, calib=calib, data=data, parity=False, progress=False)
-    return OnnxRunner(path, threads)
+    path = Path(workdir) / f"{model.model_name.replace('/', '_')}_{int(imgsz)}{get_format(fmt).suffix}"
+    if not path.is_file():  # one export serves every precision it is timed at
+        export(model, fmt, imgsz=imgsz, out=path, calib=calib, data=data, parity=False, progress=False,
+               log=lambda *a: None)
+    if fmt in ("onnx", "onnx-fp16", "onnx-int8"):
+        return OnnxRunner(path, threads)  # the bare session: what the grid's latency columns time
+    return BackendRunner(path, threads, precision)
+
+
+def bench_variants(formats, precision=None, flags=None, log=print):
+    """[(format, precision, label)] to time: ``formats`` (names, or "all": every bench format whose runtime
+    is installed), each at ``precision`` where its runtime offers it, else at every precision it offers
+    that this CPU computes natively (BF16 only with AMX or AVX-512-BF16), labelled ``name:precision``."""
+    every = formats == "all" or list(formats) == ["all"]
+    names = list(BENCH_FORMATS) if every else list(formats)
+    unknown = [f for f in names if f not in BENCH_FORMATS]
+    if unknown:
+        raise UserError(f"--formats: unknown {unknown}; choose from {', '.join(BENCH_FORMATS)} or all")
+    variants = []
+    for name in names:
+        fmt = FORMATS[name]
+        try:
+            fmt.require()
+        except UnsupportedError as e:
+            if not every:
+                raise
+            log(f"bench: {name} skipped ({e})")
+            continue
+        native = [p for p in fmt.precisions if p == "fp32" or has_native_bf16(flags)]
+        chosen = [precision] if precision in fmt.precisions else native
+        variants += [(name, p, name if len(fmt.precisions) == 1 else f"{name}:{p}") for p in chosen]
+    return variants
 
 
 def time_round_robin(runners, inputs, runs, warmup):
@@ -96,37 +134,61 @@ def time_round_robin(runners, inputs, runs, warmup):
     return times
 
 
-def bench(models, imgsz=640, formats=("torch", "onnx", "onnx-int8"), threads=None, runs=50, warmup=5, calib=32,
-          data=None, profile=False):
-    """One row per (model, format): median/p90 latency in ms, GFLOPs, achieved GFLOPS, threads."""
+def bench(models, imgsz, formats=("torch", "onnx", "onnx-int8"), threads=None, runs=50, warmup=5, calib=32,
+          data=None, profile=False, precision=None, reference=None, log=print):
+    """One row per (image size, model, format[:precision]): median/p90 latency in ms, GFLOPs, achieved GFLOPS.
+
+    ``imgsz``: one size or several, all timed in the same rounds. ``reference``: the shared bench script
+    (``../shared/bench/reference.sh``), whose own ONNX and OpenVINO exports of each model it knows join the
+    rounds as ``ref-onnx`` / ``ref-openvino[:precision]`` rows (``gnv2.export.reference_files``).
+    """
     from gnv2.models.profile import count_gflops
 
-    unknown = [f for f in formats if f not in BENCH_FORMATS]
-    if unknown:
-        raise UserError(f"--formats: unknown {unknown}; choose from {', '.join(BENCH_FORMATS)}")
+    sizes = [int(imgsz)] if isinstance(imgsz, (int, np.integer)) else [int(s) for s in imgsz]
+    variants = bench_variants(formats, precision, log=log)
     threads = int(threads or cpu_threads())
     torch.set_num_threads(threads)
-    x = timing_input(imgsz)
     runners, inputs, info = {}, {}, {}
     with tempfile.TemporaryDirectory(prefix="gnv2_bench_") as tmp:
-        stages = {}
-        for spec in models:
-            model = load_model(spec).model  # a zoo name: random weights; a .pt: its own
-            gflops = count_gflops(model, imgsz)
-            stages[str(spec)] = layer_stages(model)
-            for fmt in formats:
-                key = (str(spec), fmt)
-                runners[key] = make_runner(model, fmt, imgsz, threads, tmp, calib, data)
-                inputs[key] = x if fmt == "torch" else x.numpy()
-                info[key] = gflops
+        loaded = {str(spec): load_model(spec).model for spec in models}  # a zoo name: random weights
+        refs = reference_rows(reference, loaded, sizes, variants, threads, tmp, data, log) if reference else {}
+        stages = {spec: layer_stages(model) for spec, model in loaded.items()}
+        for size in sizes:
+            x = timing_input(size)
+            for spec, model in loaded.items():
+                gflops = count_gflops(model, size)
+                for name, prec, label in variants:
+                    key = (spec, label, size)
+                    runners[key] = make_runner(model, name, size, threads, tmp, calib, data, prec)
+                    inputs[key] = x if name == "torch" else x.numpy()
+                    info[key] = (gflops, prec if ":" in label else None, "gnv2")  # None: the format's own
+                for key in [k for k in refs if k[0] == spec and k[2] == size]:
+                    runners[key], inputs[key] = refs[key], x.numpy()
+                    info[key] = (gflops, key[1].partition(":")[2] or None, "reference")
         times = time_round_robin(runners, inputs, int(runs), int(warmup))
-        rows = [summarise(key, t, info[key], imgsz, threads) for key, t in times.items()]
+        rows = [summarise(key, t, *info[key], threads) for key, t in times.items()]
         if profile:
             for row, (key, runner) in zip(rows, runners.items()):
-                if isinstance(runner, OnnxRunner):
+                if str(getattr(runner, "path", "")).endswith(".onnx"):
                     row["op_profile"], row["stage_profile"] = op_profile(runner.path, inputs[key], threads,
-                                                                         stages[key[0]])
+                                                                         stages.get(key[0]))
     return rows
+
+
+def reference_rows(script, loaded, sizes, variants, threads, workdir, data, log):
+    """The reference's runners for every model it knows (a gnv2-only model is skipped with a line)."""
+    from gnv2.export.reference_files import reference_runners
+
+    names = {name for name, _, _ in variants}
+    precisions = sorted({p for name, p, _ in variants if name.startswith("openvino")}) or ["fp32"]
+    runners = {}
+    for spec, model in loaded.items():
+        try:
+            runners.update(reference_runners(script, spec, model.nc, sizes, names, threads, precisions,
+                                             Path(workdir) / f"ref-{len(runners)}", data, log))
+        except UserError as e:
+            log(f"bench: no reference rows for {spec} ({e})")
+    return runners
 
 
 def onnx_latency(models, formats=("onnx",), threads=None, runs=20, warmup=3, calib=LATENCY_CALIB, data=None):
@@ -169,10 +231,11 @@ def layer_stages(model):
     return {i: "backbone" if i < n_backbone else "head" if i == n_layers - 1 else "neck" for i in range(n_layers)}
 
 
-def summarise(key, seconds, gflops, imgsz, threads):
+def summarise(key, seconds, gflops, precision, source, threads):
     stats = latency_stats(seconds)
-    return {"model": key[0], "format": key[1], "imgsz": int(imgsz), "threads": threads, **stats,
-            "gflops": round(float(gflops), 3), "achieved_gflops": round(gflops / (stats["median_ms"] / 1e3), 2)}
+    return {"model": key[0], "format": key[1], "imgsz": int(key[2]), "precision": precision, "source": source,
+            "threads": threads, **stats, "gflops": round(float(gflops), 3),
+            "achieved_gflops": round(gflops / (stats["median_ms"] / 1e3), 2)}
 
 
 LAYER_NAME = re.compile(r"^/layers\.(\d+)/")
@@ -209,18 +272,51 @@ def _shares(micros, label, runs):
 
 
 def format_table(rows):
-    """Markdown: one row per (model, format), with latency ratios to the first model and to FP32 ONNX."""
+    """Markdown: one row per (image size, model, format), with latency ratios to the first model in the same
+    format and to the same model's FP32 ONNX at that size."""
     first = rows[0]["model"] if rows else None
-    ref = {r["format"]: r["median_ms"] for r in rows if r["model"] == first}
-    fp32 = {r["model"]: r["median_ms"] for r in rows if r["format"] == "onnx"}
-    lines = [f"| model | format | imgsz | threads | median ms | p90 ms | GFLOPs | achieved GFLOPS | "
-             f"× {first} | × onnx fp32 |", "|---|---|---:|---:|---:|---:|---:|---:|---:|---:|"]
+    ref = {(r["imgsz"], r["format"]): r["median_ms"] for r in rows if r["model"] == first}
+    fp32 = {(r["imgsz"], r["model"]): r["median_ms"] for r in rows if r["format"] == "onnx"}
+    lines = [f"| model | format | imgsz | precision | threads | median ms | p90 ms | GFLOPs | achieved GFLOPS | "
+             f"× {first} | × onnx fp32 |", "|---|---|---:|---|---:|---:|---:|---:|---:|---:|---:|"]
     for r in rows:
-        vs_first = r["median_ms"] / ref[r["format"]] if r["format"] in ref else float("nan")
-        vs_fp32 = r["median_ms"] / fp32[r["model"]] if r["model"] in fp32 else float("nan")
-        lines.append(f"| {r['model']} | {r['format']} | {r['imgsz']} | {r['threads']} | {r['median_ms']:.1f} | "
-                     f"{r['p90_ms']:.1f} | {r['gflops']:.2f} | {r['achieved_gflops']:.1f} | {vs_first:.2f} | "
-                     f"{vs_fp32:.2f} |")
+        vs_first = r["median_ms"] / ref.get((r["imgsz"], r["format"]), float("nan"))
+        vs_fp32 = r["median_ms"] / fp32.get((r["imgsz"], r["model"]), float("nan"))
+        lines.append(f"| {r['model']} | {r['format']} | {r['imgsz']} | {r.get('precision') or '—'} | {r['threads']} | "
+                     f"{r['median_ms']:.1f} | {r['p90_ms']:.1f} | {r['gflops']:.2f} | {r['achieved_gflops']:.1f} | "
+                     f"{vs_first:.2f} | {vs_fp32:.2f} |")
+    return "\n".join(lines)
+
+
+def fastest(rows):
+    """{(imgsz, model): the fastest of gnv2's own rows} (the reference's rows are compared, not chosen)."""
+    best = {}
+    for r in rows:
+        key = (r["imgsz"], r["model"])
+        if r.get("source", "gnv2") == "gnv2" and (key not in best or r["median_ms"] < best[key]["median_ms"]):
+            best[key] = r
+    return best
+
+
+def format_summary(rows):
+    """The lines under the table: the fastest format per model and size, each model's best over the first
+    model's best, and each gnv2 format over the reference's own file of the same format and precision."""
+    best, lines = fastest(rows), []
+    first = rows[0]["model"] if rows else None
+    for (size, model), r in best.items():
+        line = f"fastest {model} @ {size}: {r['format']} {r['median_ms']:.1f} ms"
+        base = best.get((size, first))
+        if model != first and base:
+            line += (f"; best-format ratio {model} / {first} = {r['median_ms'] / base['median_ms']:.2f} "
+                     f"({r['format']} vs {base['format']})")
+        lines.append(line)
+    ours = {(r["imgsz"], r["model"], r["format"]): r for r in rows if r.get("source", "gnv2") == "gnv2"}
+    for r in rows:
+        if r.get("source") == "reference":
+            mine = ours.get((r["imgsz"], r["model"], r["format"][len("ref-"):]))
+            if mine:
+                lines.append(f"{r['model']} @ {r['imgsz']}: gnv2 {mine['format']} {mine['median_ms']:.1f} ms / reference "
+                             f"{r['format']} {r['median_ms']:.1f} ms = {mine['median_ms'] / r['median_ms']:.2f}")
     return "\n".join(lines)
 
 

@@ -20,10 +20,10 @@ def float16_converter():
     return convert_float_to_float16
 
 
-def convert_fp16(src, dst, model, meta):
-    """Rewrite the FP32 export ``src`` as FP16 at ``dst`` (``model``: the deploy model, for node scopes)."""
+def convert_fp16(src, dst, deploy, meta):
+    """Rewrite the FP32 export ``src`` as FP16 at ``dst`` (``deploy``: the traced deploy model, for node scopes)."""
     proto = load_onnx_proto(src)
-    keep = full_precision_nodes(proto, model, last_convs=False)
+    keep = full_precision_nodes(proto, deploy, last_convs=False)
     half = float16_converter()(proto, keep_io_types=True, node_block_list=keep)
     set_onnx_metadata(half, meta)
     write_onnx(half, dst)

@@ -117,7 +117,7 @@ def choose_weight_bits(fp32, candidates, frames, imgsz, nms, log):
     return chosen
 
 
-def quantize_int8(src, dst, model, meta, frames, imgsz, keep_head_fp32=True, weight_bits="auto", progress=True,
+def quantize_int8(src, dst, deploy, meta, frames, imgsz, keep_head_fp32=True, weight_bits="auto", progress=True,
                   log=print):
     """Write the static-QDQ INT8 version of the FP32 export ``src`` to ``dst``; returns ``dst``.
 
@@ -128,7 +128,7 @@ def quantize_int8(src, dst, model, meta, frames, imgsz, keep_head_fp32=True, wei
     from onnxruntime.quantization.shape_inference import quant_pre_process
 
     proto = load_onnx_proto(src)
-    exclude = full_precision_nodes(proto, model, last_convs=keep_head_fp32)
+    exclude = full_precision_nodes(proto, deploy, last_convs=keep_head_fp32)
     reader = LetterboxCalibrationReader(frames, imgsz, proto.graph.input[0].name, progress)
     with tempfile.TemporaryDirectory(prefix="gnv2_int8_") as tmp:
         shaped = Path(tmp) / "shaped.onnx"

@@ -14,7 +14,7 @@ from torchvision.ops import box_convert, nms
 class DetectionsHead(nn.Module):
     """``model`` followed by score filtering and class-wise NMS (or top-k), traced into the ONNX graph."""
 
-    def __init__(self, model, conf=0.25, iou=0.7, max_det=300, topk=None):
+    def __init__(self, model, conf, iou, max_det, topk=None):
         super().__init__()
         self.model = model
         self.conf, self.iou, self.max_det = float(conf), float(iou), int(max_det)

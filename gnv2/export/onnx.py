@@ -16,18 +16,11 @@ from gnv2.export.nms_graph import DetectionsHead
 from gnv2.runtime.backends import deploy_copy
 from gnv2.runtime.metadata import build_metadata, set_onnx_metadata
 from gnv2.runtime.onnxfile import write_onnx
-from gnv2.utils.errors import UnsupportedError, UserError
+from gnv2.utils.errors import UnsupportedError
 
 INPUT_NAME = "images"
 RAW_OUTPUT = "output0"
 NMS_OUTPUT = "detections"
-
-
-def check_imgsz(imgsz, model):
-    stride = int(max(model.stride.tolist()))
-    if int(imgsz) < stride or int(imgsz) % stride:
-        raise UserError(f"--imgsz must be a positive multiple of the model's largest stride {stride}, got {imgsz}")
-    return int(imgsz)
 
 
 def dynamic_axes(nms):
@@ -64,16 +57,20 @@ def nms_settings(conf, iou, max_det):
     return {"conf": float(conf), "iou": float(iou), "max_det": int(max_det)}
 
 
-def export_onnx(model, out, imgsz=640, batch=1, dynamic=False, opset=17, nms=False, conf=0.25, iou=0.7,
-                max_det=300, fmt="onnx", deploy_conf=None):
+def export_onnx(model, out, imgsz, batch=1, dynamic=False, opset=17, nms=False, conf=None, iou=None,
+                max_det=None, fmt="onnx", deploy_conf=None):
     """Write ``model`` as ONNX to ``out``; returns (path, the deploy model that was traced, metadata).
 
-    ``deploy_conf`` (the weights' saved best-F1 confidence) goes into the metadata as ``conf``.
+    ``imgsz`` is the checked size of the model's deploy card (``gnv2.runtime.loader.model_card``);
+    ``nms`` bakes the card's ``conf``, ``iou`` and ``max_det`` into the graph. ``deploy_conf`` (the weights'
+    saved best-F1 confidence) goes into the metadata as ``conf``.
     """
     if int(opset) < 11:
         raise UnsupportedError(f"--opset {opset}: gnv2 exports need opset >= 11 (NonMaxSuppression, Range)")
+    if nms and None in (conf, iou, max_det):
+        raise TypeError("export_onnx(nms=True) needs conf, iou and max_det (the deploy card's thresholds)")
     deploy = deploy_copy(model)
-    imgsz = check_imgsz(imgsz, deploy)
+    imgsz = int(imgsz)
     example = torch.zeros(int(batch), 3, imgsz, imgsz)
     settings = nms_settings(conf, iou, max_det) if nms else None
     module = deploy

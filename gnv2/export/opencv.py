@@ -134,3 +134,8 @@ def write_opencv_sidecar(onnx_path, meta):
             "stride": [int(s) for s in meta["stride"]], "format": FORMAT}
     atomic_write_text(sidecar_path(onnx_path), json.dumps(side, indent=2) + "\n")
     return sidecar_path(onnx_path)
+
+
+def write_opencv(fp32, out, meta):
+    """The table's onnx-opencv writer: the graph is traced straight to ``out``; this adds its C++ sidecar."""
+    return write_opencv_sidecar(out, meta)

@@ -20,11 +20,11 @@ from torch import nn
 
 from gnv2.export.images import sample_frames
 from gnv2.runtime.detector import preprocess
+from gnv2.runtime.formats import FP32_TOL  # noqa: F401 (the table's; read here by callers and tests)
 from gnv2.runtime.loader import open_backend
 from gnv2.runtime.nms import postprocess, split_by_image
 from gnv2.utils.errors import UserError
 
-FP32_TOL = 1e-4
 CONFIDENT = 0.25  # the anchors whose boxes a user would see: where FP16/INT8 box errors matter
 
 
@@ -81,7 +81,7 @@ def check_parity(model, path, imgsz, frames=None, data=None, n=4, tolerance=None
     source = "given"
     if frames is None:
         frames, source = sample_frames(n, data=data)
-    backend = backend or open_backend(path)
+    backend = backend or open_backend(path, precision="fp32")  # BF16 has its own, reported, tolerance
     x, _ = preprocess(frames, imgsz)
     with torch.no_grad():
         ref = model.float().eval()(x)

@@ -17,6 +17,7 @@ from gnv2.models.zoo import build_model
 # thop leaves them out, so every zoo figure equals thop's (checked for all of them at 640) and the
 # paper's deltas stay comparable. Copies and compares (nearest upsampling, max-pooling, activations,
 # concatenation) count zero.
+PAPER_IMGSZ = 640  # the size the paper (and YOLOv8's tables) report GFLOPs at
 COUNTED_LAYERS = (nn.Conv1d, nn.Conv2d, nn.Conv3d, nn.ConvTranspose1d, nn.ConvTranspose2d, nn.ConvTranspose3d,
                   nn.Linear)
 PER_ELEMENT_LAYERS = (nn.modules.batchnorm._BatchNorm, nn.LayerNorm, nn.modules.instancenorm._InstanceNorm,
@@ -41,8 +42,10 @@ def _per_element_macs(module, inputs, output):
 
 
 
-def count_gflops(model, imgsz=640):
-    """GFLOPs = 2 x multiply-accumulates of one zero 1x3xSxS image, eval mode, unfused (YOLOv8's convention)."""
+def count_gflops(model, imgsz=None):
+    """GFLOPs = 2 x multiply-accumulates of one zero 1x3xSxS image, eval mode, unfused (YOLOv8's convention);
+    ``imgsz`` None: the paper's reporting size, ``PAPER_IMGSZ``."""
+    imgsz = PAPER_IMGSZ if imgsz is None else imgsz
     m = copy.deepcopy(model).eval()
     macs = []
     hooks = [mod.register_forward_hook(lambda mod, i, o: macs.append(_per_element_macs(mod, i, o)))
@@ -74,8 +77,10 @@ def fp16_size_mb(model):
         os.unlink(tmp)
 
 
-def profile_model(name, nc=2, imgsz=640, model=None):
-    """dict(model, nc, imgsz, params, gflops, size_mb, layers) for a zoo name or YAML path."""
+def profile_model(name, nc=2, imgsz=None, model=None):
+    """dict(model, nc, imgsz, params, gflops, size_mb, layers) for a zoo name or YAML path (imgsz None: the
+    paper's ``PAPER_IMGSZ``)."""
+    imgsz = PAPER_IMGSZ if imgsz is None else imgsz
     model = model if model is not None else build_model(name, nc=nc)
     return {
         "model": str(name),

@@ -89,12 +89,22 @@ def resolve_imgsz(requested, meta, path):
     return size
 
 
+def input_array(x, fixed_size, path):
+    """``x`` as contiguous float32, refused in one line when the graph takes only ``fixed_size`` (H, W) inputs."""
+    x = np.ascontiguousarray(x, dtype=np.float32)
+    if fixed_size is not None and tuple(x.shape[2:]) != tuple(fixed_size):
+        raise UserError(f"{path}: exported for fixed {fixed_size[0]}x{fixed_size[1]} inputs, got "
+                        f"{x.shape[2]}x{x.shape[3]}; leave --imgsz out (the export's size is used) or re-export "
+                        f"with `gnv2 export --dynamic`")
+    return x
+
+
 class OnnxBackend:
     """An onnxruntime session over a gnv2 ONNX export, loaded once."""
 
-    def __init__(self, path, threads=None, providers=None):
+    def __init__(self, path, threads=None, providers=None, spin=True):
         self.path = Path(path)
-        self.session = make_session(path, threads, providers)
+        self.session = make_session(path, threads, providers, spin=spin)
         props = self.session.get_modelmeta().custom_metadata_map
         self.meta = parse_props(props, self.path)
         inp = self.session.get_inputs()[0]
@@ -113,11 +123,7 @@ class OnnxBackend:
         check_output_shape(output.shape, self.meta, self.path)
 
     def run(self, x):
-        x = np.ascontiguousarray(x, dtype=np.float32)
-        if self.fixed_size is not None and tuple(x.shape[2:]) != self.fixed_size:
-            raise UserError(f"{self.path}: exported for fixed {self.fixed_size[0]}x{self.fixed_size[1]} inputs, got "
-                            f"{x.shape[2]}x{x.shape[3]}; leave --imgsz out (the export's size is used) or re-export "
-                            f"with `gnv2 export --dynamic`")
+        x = input_array(x, self.fixed_size, self.path)
         if self.fixed_batch is None or self.fixed_batch == len(x):
             out = self.session.run([self.output_name], {self.input_name: x})[0]
         else:
@@ -154,10 +160,9 @@ def deploy_copy(model):
 class TorchBackend:
     """A gnv2 model run by PyTorch (fused, eval), so ``predict`` treats weights and exports alike."""
 
-    def __init__(self, loaded, threads=None, imgsz=None):
+    def __init__(self, loaded, imgsz, threads=None):
         self.path = loaded.path
-        size = int(loaded.imgsz or 640) if imgsz is None else check_imgsz(imgsz, int(loaded.model.stride.max()))
-        self.meta = build_metadata(loaded.model, size, "torch", batch=1, dynamic=True, conf=loaded.conf)
+        self.meta = build_metadata(loaded.model, imgsz, "torch", batch=1, dynamic=True, conf=loaded.conf)
         self.model = deploy_copy(loaded.model)
         if threads:
             torch.set_num_threads(int(threads))

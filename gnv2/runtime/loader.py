@@ -1,9 +1,11 @@
-"""The one door to a model file: a zoo name | a model YAML | a gnv2 ``.pt`` | an ``.onnx`` | an ``.engine``.
+"""The one door to a model file: a zoo name | a model YAML | a gnv2 ``.pt`` | an ``.onnx`` | an OpenVINO
+``.xml`` | an ``.engine``.
 
 ``load_model`` gives the PyTorch model (to train, export or time) with the image size its checkpoint was
-trained at; ``open_backend`` gives a runner of any model file with its metadata (names, stride, size) for
-the deploy runtime; ``open_predictor`` gives what evaluation scores. Training, evaluation, export and
-the benchmarks all come through here, so a weights file is read, checked and sized one way.
+trained at; ``open_backend`` gives a runner of any model file (by the table of formats,
+``gnv2.runtime.formats``) with its metadata and its deploy card (``gnv2.runtime.card``: names, stride,
+size, thresholds); ``open_predictor`` gives what evaluation scores. Training, evaluation, export and the
+benchmarks all come through here, so a weights file is read, checked and sized one way.
 """
 
 import os
@@ -14,11 +16,15 @@ from torch import nn
 
 from gnv2.models import build_model, resolve
 from gnv2.models.io import load_weights
-from gnv2.runtime.backends import OnnxBackend, OnnxPredictor, TorchBackend, resolve_imgsz
+from gnv2.runtime.backends import OnnxPredictor, TorchBackend, resolve_imgsz
+from gnv2.runtime.card import card_from_meta
+from gnv2.runtime.formats import open_file
+from gnv2.runtime.metadata import build_metadata
 from gnv2.utils.checks import check_imgsz
+from gnv2.utils.defaults import load_deploy_defaults
 from gnv2.utils.errors import ConfigError, UserError
 
-EXPORT_SUFFIXES = (".onnx", ".engine")
+EXPORT_SUFFIXES = (".onnx", ".engine", ".xml")
 TRAINED_WEIGHTS = ("a .pt from `gnv2 train --model {model} ...` (runs/train/exp/weights/best.pt), "
                    "its `gnv2 export` .onnx, or reference weights (yolov8s.pt ...) converted with `gnv2 convert`")
 
@@ -61,25 +67,43 @@ def load_model(spec, names=None) -> LoadedModel:
     return loaded
 
 
-def open_backend(path, threads=None, providers=None, imgsz=None):
-    """The runner of a model file by its suffix: .onnx (onnxruntime), .engine (TensorRT) or .pt (PyTorch)."""
-    suffix = Path(path).suffix.lower()
-    if suffix == ".onnx":
-        return OnnxBackend(path, threads=threads, providers=providers)
-    if suffix == ".engine":
-        from gnv2.runtime.engine import EngineBackend
+def model_card(loaded, imgsz=None, fmt="torch"):
+    """The deploy card of a loaded model: its trained size (else ``imgsz``, else the deploy default) and
+    saved best-F1 confidence; what the exporter writes into every format's metadata."""
+    model = loaded.model
+    if imgsz is None:
+        imgsz = loaded.imgsz or load_deploy_defaults()["imgsz"]
+    size = check_imgsz(imgsz, int(model.stride.max()))
+    return card_from_meta(build_metadata(model, size, fmt, batch=1, dynamic=fmt == "torch", conf=loaded.conf))
 
-        return EngineBackend(path)
-    if suffix == ".pt":
-        return TorchBackend(load_model(path), threads=threads, imgsz=imgsz)
-    raise UserError(not_weights(path, ".onnx, .engine or .pt"))
+
+def open_torch(path, threads=None, imgsz=None):
+    """A gnv2 .pt run by PyTorch (the table's torch runner), sized by its card unless ``imgsz`` is given."""
+    loaded = load_model(path)
+    return TorchBackend(loaded, model_card(loaded, imgsz).size, threads=threads)
+
+
+def open_backend(path, threads=None, providers=None, imgsz=None, precision=None):
+    """The runner of a model file by its suffix (the table of formats: .onnx, .xml, .engine, .pt), with
+    ``.card``, its deploy card, and ``.precision``, chosen from the CPU's flags unless given."""
+    runner = open_file(path, threads=threads, providers=providers, imgsz=imgsz, precision=precision)
+    if runner is None:
+        raise UserError(not_weights(path, ".onnx, .engine or .pt (or an OpenVINO .xml)"))
+    runner.card = card_from_meta(runner.meta)
+    return runner
+
+
+def file_card(path):
+    """The deploy card of any model file, as ``open_backend`` builds it (the file is loaded once)."""
+    return open_backend(path, threads=1).card
 
 
 def open_predictor(weights, device, imgsz=None):
     """(predictor, names, input size, end2end) to score: a gnv2 .pt on ``device`` or a raw .onnx.
 
     The size is ``imgsz`` when given (checked against the model's stride, and against an export's fixed
-    input), else the size the checkpoint trained at or the export was made for (None: unknown).
+    input), else the deploy card's: the size the checkpoint trained at or the export was made for (else
+    configs/deploy/defaults.yaml's).
     """
     suffix = Path(weights).suffix.lower()
     if suffix == ".onnx":
@@ -89,8 +113,7 @@ def open_predictor(weights, device, imgsz=None):
         raise UserError(not_weights(weights, "a .pt or .onnx"))
     loaded = load_model(weights)
     model = loaded.model
-    size = loaded.imgsz if imgsz is None else check_imgsz(imgsz, int(model.stride.max()))
-    return model.to(device), list(model.names), size, bool(model.end2end)
+    return model.to(device), list(model.names), model_card(loaded, imgsz).size, bool(model.end2end)
 
 
 def is_zoo_name(text):

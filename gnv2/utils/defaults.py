@@ -9,8 +9,15 @@ from pathlib import Path
 import yaml
 
 DEFAULT_CONFIG = Path(__file__).resolve().parents[1] / "configs" / "train" / "default.yaml"
+DEPLOY_DEFAULTS = Path(__file__).resolve().parents[1] / "configs" / "deploy" / "defaults.yaml"
 
 
 def load_defaults() -> dict:
     """A fresh dict of configs/train/default.yaml (callers may change it)."""
     return yaml.safe_load(DEFAULT_CONFIG.read_text())
+
+
+def load_deploy_defaults() -> dict:
+    """A fresh dict of configs/deploy/defaults.yaml: imgsz, conf, iou, max_det where a model file says none
+    (the deploy card's fallbacks; the exporter, the runtime and the CLI's help all read them here)."""
+    return yaml.safe_load(DEPLOY_DEFAULTS.read_text())

@@ -53,7 +53,12 @@ def test_metadata_round_trips(weights, fmt, extra, tmp_path, capsys):
 
 
 def test_an_export_that_fails_parity_exits_4_and_is_removed_unless_kept(weights, tmp_path, capsys, monkeypatch):
-    monkeypatch.setattr("gnv2.export.exporter.FP32_TOL", -1.0)  # no export can pass a negative tolerance
+    from dataclasses import replace
+
+    from gnv2.runtime.formats import FORMATS
+
+    # no export can pass a negative tolerance (the tolerance lives in the table of formats)
+    monkeypatch.setitem(FORMATS, "onnx", replace(FORMATS["onnx"], parity_tol=-1.0))
     out = tmp_path / "m.onnx"
     code, stdout, err = run_cli(["export", "--weights", weights, "--imgsz", 64, "--out", out], capsys)
     assert code == 4 and not out.exists()

@@ -8,7 +8,8 @@ import torch
 from gnv2.export.exporter import export
 from gnv2.models import build_model
 from gnv2.models.io import save_weights
-from gnv2.runtime.detector import DEFAULT_CONF, Detector
+from gnv2.runtime.detector import Detector
+from gnv2.utils.defaults import load_deploy_defaults
 from gnv2.runtime.metadata import read_metadata
 
 SAVED = 0.3713
@@ -31,7 +32,7 @@ def test_pt_and_onnx_default_to_the_saved_conf(weights, tmp_path):
         assert Detector(path, conf=0.6).conf == 0.6  # the caller's value wins
     plain_onnx = export(plain, "onnx", imgsz=64, out=tmp_path / "plain.onnx", parity=False, log=lambda line: None)
     assert read_metadata(plain_onnx)["conf"] is None
-    assert Detector(plain).conf == Detector(plain_onnx).conf == DEFAULT_CONF == 0.25
+    assert Detector(plain).conf == Detector(plain_onnx).conf == load_deploy_defaults()["conf"] == 0.25
 
 
 def test_the_saved_conf_is_the_threshold_applied(weights):

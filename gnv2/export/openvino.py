@@ -1,0 +1,183 @@
+"""OpenVINO IR (``model.xml`` + ``model.bin``): FP32 weights, gnv2's metadata in ``rt_info``, INT8 through NNCF.
+
+The IR is converted from the FP32 ONNX export, not traced again from the torch module, because it runs
+faster: OpenVINO's torch frontend keeps the head's anchor arithmetic (Range/ShapeOf/Broadcast/Gather, about
+150 ops more on YOLOv8s and 260 on GNV2) that onnxslim folded into constants. Interleaved on a 2-core
+Sapphire Rapids at 320 (benchmarks/openvino_ir.py), the torch-built IR took 1.03-1.05x (YOLOv8s) and
+1.13-1.16x (GNV2) the ONNX-built one's time in FP32, 1.06-1.11x and 1.24x in BF16. The ONNX path also
+keeps the node names ``gnv2.export.precision`` knows, so the INT8 IR keeps float exactly the nodes the ONNX
+INT8 export keeps (the DFL/decode tail and the last conv of every head branch). Weights stay FP32 in the
+file (``compress_to_fp16=False``): the precision a runtime computes in belongs to the CPU it runs on,
+chosen when the IR is compiled (``runtime.openvino_backend``).
+
+The files are ``<name>.xml`` and ``<name>.bin`` side by side, not the reference's ``*_openvino_model/``
+folder: one path names the model (the format table dispatches on its ``.xml`` suffix), and it is the
+layout ``openvino.Core.read_model`` takes. Both are written under temporary names and renamed, ``.bin``
+first, so a crash never leaves an ``.xml`` that points at half a ``.bin``.
+
+INT8: NNCF post-training quantization (MIXED preset: symmetric per-channel weights, asymmetric
+activations, as the ONNX INT8 export), calibrated on letterboxed frames of the user's data. On CPUs without
+VNNI the 16-bit pair sums of ``vpmaddubsw`` saturate, so NNCF's overflow fix (7-bit weights) is enabled
+there and nowhere else. Accuracy-aware quantization (``accuracy_aware=``) reverts the layers that cost most
+until the INT8 outputs are within that drop of the FP32 IR's on the frames; off unless asked.
+"""
+
+import contextlib
+import json
+import logging
+import os
+import tempfile
+from pathlib import Path
+
+import numpy as np
+
+from gnv2.export.precision import full_precision_nodes
+from gnv2.runtime.detector import preprocess
+from gnv2.runtime.onnxfile import first_line, load_onnx_proto
+from gnv2.runtime.openvino_backend import RT_INFO_KEY, compile_ir, import_openvino
+from gnv2.utils.cpu import cpu_flags
+from gnv2.utils.errors import UserError, WriteError
+from gnv2.utils.fileio import make_dirs
+
+VNNI_FLAGS = frozenset({"avx512_vnni", "avx_vnni", "amx_int8"})
+# BF16 inference (8-bit mantissa) is judged by mAP, not by raw outputs; its parity report passes within these:
+BF16_SCORE_TOL = 0.02  # absolute, on class scores in [0, 1]
+BF16_BOX_TOL = 0.02  # box coordinates, as a fraction of the image side (about 1 px at 96 in the tests)
+
+
+def import_nncf():
+    import_openvino()  # the same telemetry opt-out: NNCF reports through openvino_telemetry
+    try:
+        import nncf
+    except ImportError:
+        raise UserError("NNCF is not installed (needed for an INT8 OpenVINO export): pip install gnv2[openvino]") \
+            from None
+    return nncf
+
+
+def has_vnni(flags=None):
+    """True where the CPU has 8-bit dot products (VNNI/AMX): there 8-bit weights cannot overflow."""
+    flags = cpu_flags() if flags is None else frozenset(flags)
+    return bool(flags & VNNI_FLAGS)
+
+
+def set_metadata(model, meta):
+    """Store ``meta`` in ``model``'s rt_info under ``gnv2`` (JSON strings: lists and None survive)."""
+    for key, value in meta.items():
+        model.set_rt_info(json.dumps(value), [RT_INFO_KEY, key])
+    return model
+
+
+def as_input(frame, imgsz):
+    """A calibration frame as the IR's float32 (1, 3, S, S) input: given letterboxed, or a BGR image."""
+    arr = np.asarray(frame)
+    if arr.ndim == 4:
+        return np.ascontiguousarray(arr, dtype=np.float32)
+    return preprocess([arr], imgsz)[0].numpy()
+
+
+def ignored_scope(nncf, fp32_onnx, deploy, model):
+    """The head's decode tail and last branch convs (the ONNX INT8 export's FP32 nodes) as an IgnoredScope.
+
+    OpenVINO's ONNX reader names each op after its ONNX node and splits a biased Conv into
+    ``NAME/WithoutBiases`` (the Convolution) and ``NAME`` (the bias Add): both are kept float.
+    """
+    keep = set(full_precision_nodes(load_onnx_proto(fp32_onnx), deploy))
+    names = [op.get_friendly_name() for op in model.get_ops()]
+    return nncf.IgnoredScope(names=[n for n in names if n in keep or n.rsplit("/", 1)[0] in keep], validate=False)
+
+
+@contextlib.contextmanager
+def quiet_nncf():
+    """NNCF's INFO lines (one per op it leaves alone) off for the call; its progress bars stay."""
+    logger = logging.getLogger("nncf")
+    level = logger.level
+    logger.setLevel(logging.WARNING)
+    try:
+        yield
+    finally:
+        logger.setLevel(level)
+
+
+def output_fidelity(compiled_fp32, frames):
+    """NNCF's validation function for accuracy-aware quantization: 1 - the mean output error against the FP32
+    IR (gnv2.export.int8.output_error: scores and GIoU of the boxes that matter), so no labels are needed."""
+    from gnv2.export.int8 import output_error
+
+    refs = {id(x): compiled_fp32(x)[0] for x in frames}  # NNCF hands back the same arrays, maybe a subset
+
+    def validate(compiled, items):
+        items = list(items)
+        outs = [compiled(x)[0] for x in items]
+        return 1.0 - output_error(np.concatenate([refs[id(x)] for x in items]), np.concatenate(outs)), None
+
+    return validate
+
+
+def quantize(model, fp32_onnx, deploy, inputs, accuracy_aware=None, flags=None, log=print):
+    """The NNCF INT8 version of the FP32 IR ``model``, calibrated on ``inputs`` ((1, 3, S, S) arrays)."""
+    nncf = import_nncf()
+    from nncf.quantization.advanced_parameters import AdvancedQuantizationParameters, OverflowFix
+
+    vnni = has_vnni(flags)
+    params = dict(
+        preset=nncf.QuantizationPreset.MIXED, subset_size=len(inputs),
+        ignored_scope=ignored_scope(nncf, fp32_onnx, deploy, model),
+        advanced_parameters=AdvancedQuantizationParameters(
+            overflow_fix=OverflowFix.DISABLE if vnni else OverflowFix.ENABLE),
+    )
+    log(f"openvino int8: NNCF on {len(inputs)} frames, {len(params['ignored_scope'].names)} head nodes kept "
+        f"float, overflow fix {'off (CPU has VNNI)' if vnni else 'on (7-bit weights: CPU lacks VNNI)'}")
+    dataset = nncf.Dataset(inputs)
+    with quiet_nncf():
+        if not accuracy_aware:
+            return nncf.quantize(model, dataset, **params)
+        validate = output_fidelity(compile_ir(import_openvino().Core(), model, precision="f32"), inputs)
+        params["advanced_quantization_parameters"] = params.pop("advanced_parameters")
+        return nncf.quantize_with_accuracy_control(model, dataset, dataset, validate, max_drop=float(accuracy_aware),
+                                                   **params)
+
+
+def save_ir(model, out):
+    """``ov.save_model`` into a temp folder beside ``out``, fsync, then rename ``.bin`` and ``.xml`` into place."""
+    ov = import_openvino()
+    out = Path(out)
+    make_dirs(out.parent)
+    try:
+        with tempfile.TemporaryDirectory(prefix=f".{out.stem}.", suffix=".tmp", dir=out.parent) as tmp:
+            staged = Path(tmp) / out.name
+            ov.save_model(model, str(staged), compress_to_fp16=False)
+            for path in (staged.with_suffix(".bin"), staged):  # on disk before either name points at it
+                fd = os.open(path, os.O_RDONLY)
+                os.fsync(fd)
+                os.close(fd)
+            os.replace(staged.with_suffix(".bin"), out.with_suffix(".bin"))
+            os.replace(staged, out)
+    except OSError as e:
+        raise WriteError(out, e) from None
+    except RuntimeError as e:  # openvino reports a failed write as RuntimeError
+        raise WriteError(out, first_line(e)) from None
+    return out
+
+
+def write_openvino(fp32_onnx, out, deploy, meta, imgsz, int8=False, frames=None, log=print, accuracy_aware=None,
+                   flags=None):
+    """Write the OpenVINO IR of the FP32 ONNX export ``fp32_onnx`` to ``out`` (``.xml``; ``.bin`` beside it).
+
+    ``deploy``: the fused FP32 torch model the ONNX was traced from (names its head nodes for INT8).
+    ``int8``: NNCF post-training quantization calibrated on ``frames`` (BGR images or letterboxed
+    (1, 3, S, S) arrays). ``accuracy_aware``: a maximum drop of output fidelity (e.g. 0.01) to run NNCF's
+    accuracy-aware quantization instead; None (default) is plain PTQ. ``flags``: CPU flags (tests).
+    """
+    ov = import_openvino()
+    out = Path(out)
+    if out.suffix.lower() != ".xml":
+        raise UserError(f"{out}: an OpenVINO IR is written as NAME.xml (with NAME.bin beside it)")
+    model = ov.convert_model(str(fp32_onnx))
+    if int8:
+        if not frames:
+            raise UserError("--int8 OpenVINO export needs calibration frames (give --data)")
+        inputs = [as_input(f, imgsz) for f in frames]
+        model = quantize(model, fp32_onnx, deploy, inputs, accuracy_aware, flags, log)
+    set_metadata(model, meta)
+    return save_ir(model, out)
