@@ -1,6 +1,15 @@
-"""`gnv2 val`: P, R, mAP50, mAP50-95 (overall and per class) of a .pt or .onnx on a dataset split."""
+"""`gnv2 val`: P, R, mAP50, mAP50-95 (overall and per class) of a .pt or .onnx on a dataset split.
 
+Each run writes its own folder, as the reference's does: runs/val/exp, exp2, ... (``--project`` /
+``--name`` / ``--exist-ok``, picked by train's rule, gnv2.utils.fileio.next_run_dir), or exactly ``--out``;
+inside: metrics.json and, unless ``--no-plots``, the P/R/F1/PR curves, both confusion matrices and the
+first batch's labels and predictions. Python callers of validate_weights write nothing unless they ask.
+"""
+
+import argparse
 import json
+import sys
+from pathlib import Path
 
 from gnv2.utils.defaults import load_defaults
 
@@ -21,23 +30,30 @@ def add_arguments(parser):
     parser.add_argument("--half", action="store_true", help="FP16 inference (CUDA only)")
     parser.add_argument("--json", action="store_true", help="print one JSON object instead of a table")
     parser.add_argument("--save-json", action="store_true",
-                        help="write predictions.json (COCO results) and ground_truth.json into --out")
-    parser.add_argument("--plots", action="store_true",
-                        help="write PR_curve.png, F1_curve.png and confusion_matrix.png into --out")
-    parser.add_argument("--out", default="runs/val", help="output folder (default runs/val)")
+                        help="write predictions.json (COCO results) and ground_truth.json into the run folder")
+    parser.add_argument("--plots", action=argparse.BooleanOptionalAction, default=True,
+                        help="P/R/F1/PR curves, confusion matrices and val_batch0_labels/pred.jpg in the run folder "
+                             "(default on)")
+    parser.add_argument("--project", default="runs/val", help="folder of the run folders (default runs/val)")
+    parser.add_argument("--name", default="exp", help="run folder name; exp2, exp3, ... when it exists (default exp)")
+    parser.add_argument("--exist-ok", action="store_true", help="write into project/name even when it exists")
+    parser.add_argument("--out", default=None, help="write exactly into this folder instead of project/name")
 
 
 def run(args):
     from gnv2.eval.validate import validate_weights
 
+    from gnv2.utils.fileio import next_run_dir
+
+    run_dir = Path(args.out) if args.out else next_run_dir(args.project, args.name, args.exist_ok)
     metrics = validate_weights(args.weights, args.data, split=args.split, imgsz=args.imgsz, batch=args.batch,
                                conf=args.conf, iou=args.iou, max_det=args.max_det, device=args.device,
-                               workers=args.workers, half=args.half, out=args.out, save_json=args.save_json,
-                               plots=args.plots, progress=not args.json)
+                               workers=args.workers, half=args.half, out=run_dir, save_json=args.save_json,
+                               plots=args.plots, save_metrics=True, progress=not args.json)
     if args.json:
         print(json.dumps(metrics.as_dict()))
+        print(f"results saved to {run_dir}", file=sys.stderr)  # stdout stays one JSON object
     else:
         print(metrics.table())
-        if args.save_json or args.plots:
-            print(f"written to {args.out}")
+        print(f"results saved to {run_dir}")
     return 0

@@ -16,29 +16,31 @@ from matplotlib.backends.backend_agg import FigureCanvasAgg
 from matplotlib.figure import Figure
 from matplotlib.ticker import MaxNLocator
 
+from gnv2.utils.defaults import load_deploy_defaults
 from gnv2.utils.errors import DataError
 from gnv2.utils.fileio import atomic_write_bytes
 
 MAX_LEGEND_CLASSES = 20  # more classes than this are drawn in grey without a legend entry each
 
 
-def _new_figure(figsize):
+def new_figure(figsize):
     fig = Figure(figsize=figsize, dpi=150)
     FigureCanvasAgg(fig)
     return fig
 
 
-def _save(fig, out_png):
-    """Render to memory, then write atomically so a half-drawn PNG never appears under the final name."""
+def save_figure(fig, out_png):
+    """Render to memory, then write atomically so a half-drawn image never appears under the final name.
+    The format is the suffix's (.png; .jpg through matplotlib's Pillow)."""
     buf = io.BytesIO()
-    fig.savefig(buf, format="png")
+    fig.savefig(buf, format=Path(out_png).suffix.lstrip(".").lower() or "png")
     atomic_write_bytes(out_png, buf.getvalue())
     return Path(out_png)
 
 
 def plot_pr_curve(metrics, out_png):
     """Precision-recall at IoU 0.5 (COCO's interpolated curve) for each class with ground truth, and their mean."""
-    fig = _new_figure((7, 5))
+    fig = new_figure((7, 5))
     ax = fig.add_subplot()
     present = np.flatnonzero(metrics.gt_counts > 0)
     labelled = len(present) <= MAX_LEGEND_CLASSES
@@ -51,7 +53,14 @@ def plot_pr_curve(metrics, out_png):
         ax.plot(metrics.pr_recall, mean, linewidth=3, color="blue", label=f"all classes {metrics.map50:.3f} mAP@0.5")
     ax.set(xlabel="Recall", ylabel="Precision", xlim=(0, 1), ylim=(0, 1.01), title="Precision-Recall (IoU 0.5)")
     ax.legend(loc="lower left", fontsize=7)
-    return _save(fig, out_png)
+    return save_figure(fig, out_png)
+
+
+def normalized_confusion(confusion):
+    """Each column (a true class, or background) divided by its total: where that class's boxes went.
+    A column with no boxes stays zero."""
+    matrix = np.asarray(confusion, dtype=np.float64)
+    return matrix / np.maximum(matrix.sum(0, keepdims=True), 1e-9)
 
 
 def plot_confusion_matrix(metrics, out_png, normalize=True):
@@ -59,14 +68,12 @@ def plot_confusion_matrix(metrics, out_png, normalize=True):
     and column (spurious detections). ``normalize`` divides each column by its total, so a column reads
     as "where did this class's boxes go".
     """
-    matrix = np.asarray(metrics.confusion, dtype=np.float64)
+    matrix = normalized_confusion(metrics.confusion) if normalize else np.asarray(metrics.confusion, np.float64)
     names = metrics.names
-    if normalize:
-        matrix = matrix / np.maximum(matrix.sum(0, keepdims=True), 1e-9)
     labels = [str(n) for n in names] + ["background"]
     n = len(labels)
     size = min(4 + 0.4 * n, 16)
-    fig = _new_figure((size + 1, size))
+    fig = new_figure((size + 1, size))
     ax = fig.add_subplot()
     image = ax.imshow(matrix, cmap="Blues", vmin=0.0)
     fig.colorbar(image, ax=ax, fraction=0.046)
@@ -81,7 +88,7 @@ def plot_confusion_matrix(metrics, out_png, normalize=True):
                         color="white" if v > 0.5 * matrix.max() else "black")
     ax.set(xlabel="True", ylabel="Predicted", title="Confusion matrix" + (" (column-normalised)" if normalize else ""))
     fig.tight_layout()
-    return _save(fig, out_png)
+    return save_figure(fig, out_png)
 
 
 def _cell(text):
@@ -139,7 +146,7 @@ def plot_results_csv(csv_path, out_png):
     if x is None:
         x = np.arange(1, len(next(iter(columns.values()))) + 1)
     ratios = [1.5 if title == "learning rate" else 3 for title in panels]
-    fig = _new_figure((1.3 * sum(ratios), 3.2))
+    fig = new_figure((1.3 * sum(ratios), 3.2))
     axes = fig.subplots(1, len(panels), squeeze=False, gridspec_kw={"width_ratios": ratios})[0]
     for ax, (title, names) in zip(axes, panels.items()):
         for name in names:
@@ -153,35 +160,53 @@ def plot_results_csv(csv_path, out_png):
         if title != "learning rate" or len(names) > 1:
             ax.legend(fontsize=7)
     fig.tight_layout()
-    return _save(fig, out_png)
+    return save_figure(fig, out_png)
 
 
-def plot_f1_curve(metrics, out_png):
-    """F1 against confidence at IoU 0.5 per class and their mean, marking the best-F1 confidence (the one
-    saved with the weights as the deploy default)."""
-    fig = _new_figure((7, 5))
+CONFIDENCE_CURVES = {"F1": "f1_curve", "P": "p_curve", "R": "r_curve"}  # figure prefix -> DetMetrics array
+
+
+def plot_confidence_curve(metrics, out_png, which="F1"):
+    """Precision, recall or F1 (``which``) against confidence at IoU 0.5 per class and their mean, marking
+    the best-F1 confidence (where P and R are reported, the one saved with the weights as the deploy default)."""
+    curve = getattr(metrics, CONFIDENCE_CURVES[which])
+    fig = new_figure((7, 5))
     ax = fig.add_subplot()
     present = np.flatnonzero(metrics.gt_counts > 0)
     labelled = len(present) <= MAX_LEGEND_CLASSES
     for k in present:
         kwargs = {"label": str(metrics.names[k])} if labelled else {"color": "grey"}
-        ax.plot(metrics.conf_grid, metrics.f1_curve[k], linewidth=1, **kwargs)
+        ax.plot(metrics.conf_grid, curve[k], linewidth=1, **kwargs)
     if len(present):
-        mean = metrics.f1_curve[present].mean(0)
+        mean = curve[present].mean(0)
         conf = metrics.best_conf
-        f1 = float(mean[int(np.argmin(np.abs(metrics.conf_grid - conf)))])
-        ax.plot(metrics.conf_grid, mean, linewidth=3, color="blue", label=f"all classes {f1:.2f} at {conf:.3f}")
+        value = float(mean[int(np.argmin(np.abs(metrics.conf_grid - conf)))])
+        ax.plot(metrics.conf_grid, mean, linewidth=3, color="blue", label=f"all classes {value:.2f} at {conf:.3f}")
         ax.axvline(conf, color="blue", linestyle=":", linewidth=1)
-    ax.set(xlabel="Confidence", ylabel="F1", xlim=(0, 1), ylim=(0, 1.01), title="F1-Confidence (IoU 0.5)")
+    title = {"F1": "F1", "P": "Precision", "R": "Recall"}[which]
+    ax.set(xlabel="Confidence", ylabel=title, xlim=(0, 1), ylim=(0, 1.01), title=f"{title}-Confidence (IoU 0.5)")
     ax.legend(loc="lower left", fontsize=7)
-    return _save(fig, out_png)
+    return save_figure(fig, out_png)
+
+
+def plot_f1_curve(metrics, out_png):
+    return plot_confidence_curve(metrics, out_png, "F1")
 
 
 def save_metric_plots(metrics, out_dir):
-    """The figures every validation writes: PR_curve.png, F1_curve.png and confusion_matrix.png; their paths."""
+    """The figures every validation writes, under the reference's names: P_curve.png, R_curve.png,
+    F1_curve.png, PR_curve.png, confusion_matrix.png (counts) and confusion_matrix_normalized.png; {name: path}.
+    Nothing is drawn for metrics without curves (an evaluation that saw no image)."""
     out_dir = Path(out_dir)
-    return [plot_pr_curve(metrics, out_dir / "PR_curve.png"), plot_f1_curve(metrics, out_dir / "F1_curve.png"),
-            plot_confusion_matrix(metrics, out_dir / "confusion_matrix.png")]
+    if metrics.gt_counts is None or metrics.confusion is None:
+        return {}
+    paths = {f"{which}_curve.png": plot_confidence_curve(metrics, out_dir / f"{which}_curve.png", which)
+             for which in ("P", "R", "F1")}
+    paths["PR_curve.png"] = plot_pr_curve(metrics, out_dir / "PR_curve.png")
+    paths["confusion_matrix.png"] = plot_confusion_matrix(metrics, out_dir / "confusion_matrix.png", normalize=False)
+    paths["confusion_matrix_normalized.png"] = plot_confusion_matrix(
+        metrics, out_dir / "confusion_matrix_normalized.png")
+    return paths
 
 
 def class_color(k):
@@ -191,18 +216,21 @@ def class_color(k):
     return tuple(int(c) for c in cv2.cvtColor(hsv, cv2.COLOR_HSV2BGR)[0, 0])
 
 
-def draw_detections(image, pred, names, conf=0.25):
-    """A copy of a BGR uint8 image with boxes and 'name score' labels for detections above ``conf``."""
+def draw_detections(image, pred, names, conf=None):
+    """A copy of a BGR uint8 image with boxes and 'name score' labels for detections above ``conf``.
+    A NaN score marks a ground-truth box: always drawn, labelled with its name alone. ``conf`` None: the
+    deploy default (configs/deploy/defaults.yaml), what a user of the weights would see."""
+    conf = load_deploy_defaults()["conf"] if conf is None else conf
     out = np.ascontiguousarray(image).copy()
     pred = pred.detach().cpu().numpy() if isinstance(pred, torch.Tensor) else np.asarray(pred)
     pred = pred.reshape(-1, 6)
     thickness = max(1, round(sum(out.shape[:2]) / 600))
-    for x1, y1, x2, y2, score, cls in pred[pred[:, 4] >= conf]:
+    for x1, y1, x2, y2, score, cls in pred[~(pred[:, 4] < conf)]:
         k = int(cls)
         color = class_color(k)
         p1, p2 = (int(x1), int(y1)), (int(x2), int(y2))
         cv2.rectangle(out, p1, p2, color, thickness, cv2.LINE_AA)
-        label = f"{names[k] if k < len(names) else k} {score:.2f}"
+        label = f"{names[k] if k < len(names) else k}" + ("" if np.isnan(score) else f" {score:.2f}")
         (tw, th), base = cv2.getTextSize(label, cv2.FONT_HERSHEY_SIMPLEX, 0.4, 1)
         top = max(p1[1] - th - base, 0)
         cv2.rectangle(out, (p1[0], top), (p1[0] + tw, top + th + base), color, -1)
@@ -226,7 +254,7 @@ def _to_bgr_list(images, rgb):
     return out
 
 
-def plot_prediction_grid(images, preds, names, out_png, conf=0.25, max_images=16, tile=320, rgb=None):
+def plot_prediction_grid(images, preds, names, out_png, conf=None, max_images=16, tile=320, rgb=None):
     """Tile up to ``max_images`` images with their detections into one labelled image (format by suffix).
 
     ``preds`` are (N, 6) [x1, y1, x2, y2, score, cls] in each image's pixels. ``rgb`` says the channel

@@ -6,6 +6,7 @@ image pixels (predictions and ground truth both mapped back through ``ratio_pad`
 the COCO json files hold.
 """
 
+import json
 from pathlib import Path
 
 import torch
@@ -13,14 +14,16 @@ import torch.nn as nn
 from tqdm import tqdm
 
 from gnv2.datasets import build_dataloader, load_data_config
-from gnv2.eval.metrics import Evaluator
+from gnv2.eval.metrics import Evaluator, fitness
 from gnv2.eval.plots import save_metric_plots
+from gnv2.eval.run_figures import plot_val_batch
 from gnv2.runtime.loader import open_predictor
 from gnv2.runtime.nms import postprocess
 from gnv2.utils.boxes import scale_boxes
 from gnv2.utils.checks import MAX_BATCH, check_count, check_device, check_fraction, check_out_dir
 from gnv2.utils.defaults import load_defaults
 from gnv2.utils.errors import ConfigError
+from gnv2.utils.fileio import atomic_write_text
 
 
 def _device_of(predictor, device):
@@ -100,17 +103,20 @@ def evaluate(
 
 def validate_weights(weights, data, split="val", imgsz=None, batch=16, conf=None, iou=None, max_det=None,
                      device=None, workers=2, half=False, out="runs/val", save_json=False, plots=False,
-                     progress=True):
+                     save_metrics=False, progress=True):
     """What ``gnv2 val`` does: load, build the split's letterbox loader, evaluate, optionally write files.
 
-    ``conf``, ``iou`` and ``max_det`` left at None are those of configs/train/default.yaml.
+    ``conf``, ``iou`` and ``max_det`` left at None are those of configs/train/default.yaml. Nothing is written
+    unless asked: ``save_json`` (COCO predictions and ground truth), ``plots`` (P/R/F1/PR curves, both
+    confusion matrices, val_batch0_labels.jpg / val_batch0_pred.jpg) and ``save_metrics`` (metrics.json), all
+    into ``out`` (``gnv2 val`` passes its run folder and asks for plots and metrics).
     """
     recipe = load_defaults()
     conf = check_fraction(recipe["conf"] if conf is None else conf, "conf")
     iou = check_fraction(recipe["iou"] if iou is None else iou, "iou")
     max_det = check_count(recipe["max_det"] if max_det is None else max_det, "max_det", 1)
     batch, workers = check_count(batch, "batch", 1, MAX_BATCH), check_count(workers, "workers", 0)
-    out = check_out_dir(out) if (save_json or plots) else Path(out)
+    out = check_out_dir(out) if (save_json or plots or save_metrics) else Path(out)
     device = torch.device(check_device(device) or ("cuda" if torch.cuda.is_available() else "cpu"))
     data_cfg = load_data_config(data)
     predictor, names, size, end2end = open_predictor(weights, device, imgsz)
@@ -120,13 +126,21 @@ def validate_weights(weights, data, split="val", imgsz=None, batch=16, conf=None
     images = data_cfg.get(split)
     if not images:
         raise ConfigError(f"{data_cfg['yaml_file']}: no '{split}' split")
-    size = int(size or 640)
+    size = int(size)  # the deploy card's (gnv2.runtime.loader.open_predictor)
     loader = build_dataloader(images, names, size, batch, augment=False, hyp={}, workers=workers, shuffle=False)
     half = bool(half and device.type == "cuda" and isinstance(predictor, nn.Module))
     if half:
         predictor = predictor.half()
+    records = [] if plots else None
     metrics = evaluate(predictor, loader, names, conf=conf, iou=iou, max_det=max_det, end2end=end2end,
-                       device=device, half=half, progress=progress, save_json_dir=out if save_json else None)
+                       device=device, half=half, progress=progress, records=records,
+                       save_json_dir=out if save_json else None)
     if plots:
         save_metric_plots(metrics, out)
+        plot_val_batch(records, names, out, batch)
+    if save_metrics:
+        settings = dict(weights=str(weights), data=str(data), split=split, imgsz=size, conf=conf, iou=iou,
+                        max_det=max_det, n_images=metrics.n_images)
+        atomic_write_text(out / "metrics.json", json.dumps(dict(metrics.as_dict(), fitness=fitness(metrics),
+                                                                **settings), indent=2))
     return metrics

@@ -103,6 +103,18 @@ def probe_writable(folder) -> Path:
     return existing
 
 
+def next_run_dir(out, name, exist_ok=False) -> Path:
+    """out/name, or out/name2, out/name3, ... when it already exists: the one run-folder rule (train, val).
+    Nothing is created; the caller makes the folder when it first writes."""
+    base = Path(out) / name
+    if exist_ok or not base.exists():
+        return base
+    n = 2
+    while (Path(out) / f"{name}{n}").exists():
+        n += 1
+    return Path(out) / f"{name}{n}"
+
+
 def safe_name(text: str) -> str:
     """``text`` with each byte that is not valid UTF-8 (a surrogate escape of the file system) as ``%XX``."""
     return "".join(f"%{ord(c) - 0xDC00:02X}" if 0xDC80 <= ord(c) <= 0xDCFF else c for c in str(text))

@@ -9,7 +9,9 @@ from pathlib import Path
 
 import yaml
 
-from gnv2.train.records import COLUMNS
+# The fake writes the previous results.csv layout (P, mAP50, ...), which gnv2 still reads; the grid itself
+# reads only metrics.json (the new layout: tests/train/test_results_columns.py).
+from gnv2.train.records import LEGACY_COLUMNS as COLUMNS
 
 
 class FakeTrain:

@@ -3,10 +3,11 @@ panels (train losses, val losses, metrics, learning rate; no timing panels)."""
 
 import cv2
 import numpy as np
+import pytest
 
 from gnv2.eval.metrics import Evaluator
 from gnv2.eval.plots import plot_f1_curve, plot_results_csv, read_results_csv, results_panels
-from gnv2.train.records import COLUMNS
+from gnv2.train.records import COLUMNS, LEGACY_COLUMNS, METRIC_COLUMNS
 
 
 def scored(true_scores, false_scores, n_images=4):
@@ -42,20 +43,23 @@ def test_f1_curve_png(tmp_path):
     assert image.shape[0] > 100 and image.std() > 5
 
 
-def test_results_png_has_loss_and_metric_panels_not_one_per_column(tmp_path):
+@pytest.mark.parametrize("layout, metric_names", [(COLUMNS, list(METRIC_COLUMNS.values())),
+                                                   (LEGACY_COLUMNS, list(METRIC_COLUMNS))])  # new and previous
+def test_results_png_has_loss_and_metric_panels_not_one_per_column(tmp_path, layout, metric_names):
     csv_path = tmp_path / "results.csv"
-    rows = [",".join(COLUMNS)]
+    rows = [",".join(layout)]
+    precision = metric_names[0]
     for e in range(1, 4):
-        values = {c: 1.0 / e for c in COLUMNS}
-        values.update(epoch=e, P="" if e == 1 else 0.1 * e)  # an epoch without validation leaves cells empty
-        rows.append(",".join(str(values[c]) for c in COLUMNS))
+        values = {c: 1.0 / e for c in layout}
+        values.update({"epoch": e, precision: "" if e == 1 else 0.1 * e})  # an unvalidated epoch: empty cells
+        rows.append(",".join(str(values[c]) for c in layout))
     csv_path.write_text("\n".join(rows) + "\n")
     columns = read_results_csv(csv_path)
-    assert np.isnan(columns["P"][0]) and columns["P"][2] == 0.1 * 3
+    assert np.isnan(columns[precision][0]) and columns[precision][2] == 0.1 * 3
     panels = results_panels({k: v for k, v in columns.items() if k != "epoch"})
     assert panels == {"train losses": ["train/box_loss", "train/cls_loss", "train/dfl_loss"],
                       "val losses": ["val/box_loss", "val/cls_loss", "val/dfl_loss"],
-                      "metrics": ["P", "R", "mAP50", "mAP50-95"],
+                      "metrics": metric_names,
                       "learning rate": ["lr/pg0", "lr/pg1", "lr/pg2"]}
     image = cv2.imread(str(plot_results_csv(csv_path, tmp_path / "results.png")))
     assert image.shape[1] > 3 * image.shape[0]  # one row of panels

@@ -26,8 +26,10 @@ def test_pr_f1_curves_and_confusion_matrix_pngs(tmp_path):
         ev.update(i, jittered_predictions(rng, gt, cls, 2, 320, 240), gt, cls)
     m = ev.compute()
     assert m.confusion.sum() > 0
-    pr, f1, cm = save_metric_plots(m, tmp_path / "plots")
-    for path in (pr, f1, cm):
+    paths = save_metric_plots(m, tmp_path / "plots")  # the reference's six names
+    assert sorted(paths) == sorted(["P_curve.png", "R_curve.png", "F1_curve.png", "PR_curve.png",
+                                    "confusion_matrix.png", "confusion_matrix_normalized.png"])
+    for path in paths.values():
         image = read_png(path)
         assert image.std() > 5  # something was drawn
     assert not list((tmp_path / "plots").glob(".*tmp"))

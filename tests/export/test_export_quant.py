@@ -8,7 +8,8 @@ from export_helpers import one_torch_thread_per_module, run_cli  # noqa: F401 (a
 
 
 def val_map50(weights, data, capsys):
-    code, out, err = run_cli(["val", "--weights", weights, "--data", data, "--json", "--workers", 0], capsys)
+    code, out, err = run_cli(["val", "--weights", weights, "--data", data, "--json", "--workers", 0, "--no-plots",
+                              "--out", f"{weights}.val"], capsys)  # its run folder beside the file, not in the cwd
     assert code == 0, err
     return json.loads(out.strip().splitlines()[-1])["mAP50"]
 

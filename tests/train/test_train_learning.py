@@ -17,14 +17,14 @@ def test_yolov8n_reaches_map50_on_synth(trained_synth):
     assert len(total) >= 5
     assert total[-1] < 0.6 * total[0]
     assert sum(b < a for a, b in zip(total, total[1:])) >= 0.7 * (len(total) - 1)  # falling almost every epoch
-    for name in ("results.png", "PR_curve.png", "confusion_matrix.png", "val_predictions.jpg"):
+    for name in ("results.png", "PR_curve.png", "confusion_matrix.png", "val_batch0_pred.jpg"):
         assert (trained_synth.run_dir / name).stat().st_size > 10_000, name
     assert "lr0: 0.002" in (trained_synth.run_dir / "args.yaml").read_text()
 
 
-def test_gnv2_val_reproduces_training_metrics(trained_synth, capsys):
+def test_gnv2_val_reproduces_training_metrics(trained_synth, capsys, tmp_path):
     code = gnv2_main(["val", "--weights", str(trained_synth.weights), "--data", str(trained_synth.data),
-                      "--json", "--workers", "0"])
+                      "--json", "--workers", "0", "--out", str(tmp_path)])  # its run folder, not in the cwd
     assert code == 0
     out = json.loads(capsys.readouterr().out.strip().splitlines()[-1])
     assert set(out) == {"mAP50", "mAP50-95", "P", "R", "per_class"}

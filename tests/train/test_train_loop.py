@@ -42,7 +42,7 @@ def test_same_seed_same_first_epoch_losses_and_run_folder(tiny_data, tmp_path):
     with open(a / "results.csv") as f:
         (row,) = list(csv.DictReader(f))
     assert summary["best_epoch"] == summary["epochs_done"] == summary["final"]["epoch"] == 1
-    assert summary["curve"] == [float(row["mAP50"])] and summary["final"]["fitness"] == float(row["fitness"])
+    assert summary["curve"] == [float(row["metrics/mAP50(B)"])] and summary["final"]["fitness"] == float(row["fitness"])
 
 
 def test_run_folders_increment(tmp_path):

@@ -3,7 +3,7 @@
 Every run here is one command: yolov8n on a dozen synthetic 64 px images, 2 epochs, the default conv kernels
 (direct). Weights are compared with torch.equal on every tensor of last.pt's raw model and EMA in float32
 (the in-process runs keep last.pt unstripped: the fp16 copy a finished run leaves could hide a difference in
-the last bits), results.csv on every column but the two wall times. CPU kernels split their sums by thread
+the last bits), results.csv on every column but the wall times. CPU kernels split their sums by thread
 count, so every run here uses one thread, as the child processes do (OMP_NUM_THREADS=1).
 """
 

@@ -47,9 +47,10 @@ def every_checkpoint_loads(weights: Path):
 
 
 def results(run):
-    """results.csv rows without the columns that may differ between two runs (wall times)."""
+    """results.csv rows without the columns that may differ between two runs (wall times, `time` their sum)."""
     with open(run / "results.csv") as f:
-        return [{k: v for k, v in r.items() if k not in ("epoch_time_s", "val_time_s")} for r in csv.DictReader(f)]
+        return [{k: v for k, v in r.items() if k not in ("time", "epoch_time_s", "val_time_s")}
+                for r in csv.DictReader(f)]
 
 
 def test_sigkill_mid_epoch_then_resume_ends_like_an_uninterrupted_run(tiny_data, tmp_path):
