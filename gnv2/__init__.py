@@ -1,7 +1,7 @@
 """gnv2: detector training, ablation and export for livestock-barn inspection robots.
 
-The public API: ``build_model`` (the zoo), ``train``, ``Detector`` with ``dynamic_mask`` and
-``filter_keypoints`` (the deploy runtime). Heavy rooms are imported lazily so that ``import gnv2`` stays fast.
+The public API: ``Model`` (one object: train / val / predict / export), ``build_model`` (the zoo), ``train``,
+``Detector`` with ``dynamic_mask`` and ``filter_keypoints`` (the deploy runtime). Heavy rooms are imported lazily so that ``import gnv2`` stays fast.
 """
 
 import os
@@ -24,6 +24,7 @@ _LAZY = {
     "build_model": ("gnv2.models", "build_model"),
     "load_weights": ("gnv2.models.io", "load_weights"),
     "train": ("gnv2.train", "train"),
+    "Model": ("gnv2.api", "Model"),
     "Detector": ("gnv2.runtime.detector", "Detector"),
     "Detections": ("gnv2.runtime.detector", "Detections"),
     "dynamic_mask": ("gnv2.runtime.detector", "dynamic_mask"),

@@ -12,7 +12,7 @@ whose detection drops out for a moment stays masked at its predicted box.
 
 import math
 import time
-from dataclasses import dataclass, field
+from dataclasses import dataclass, field, replace
 
 import cv2
 import numpy as np
@@ -20,16 +20,18 @@ import torch
 
 from gnv2.augment.geometry import letterbox
 from gnv2.runtime.backends import resolve_imgsz
+from gnv2.runtime.card import check_thresholds
+from gnv2.runtime.classes import DYNAMIC_CLASSES, class_ids, mask_classes
+from gnv2.runtime.device import check_placement, place
 from gnv2.runtime.loader import open_backend
 from gnv2.runtime.nms import postprocess, split_by_image
 from gnv2.runtime.sources import FrameReader
 from gnv2.runtime.tracker import ByteTracker, TrackerConfig, mask_boxes
 from gnv2.utils.boxes import scale_boxes
-from gnv2.utils.checks import check_count, check_fraction
+from gnv2.utils.checks import check_count
 from gnv2.utils.errors import UserError
 
-DYNAMIC_CLASSES = ("person", "cow")
-DEFAULT_CONF = 0.25  # Detector's threshold for weights that carry no saved best-F1 confidence
+SPEED_KEYS = ("preprocess", "inference", "postprocess")
 
 
 @dataclass
@@ -112,32 +114,38 @@ class StreamResult:
     tracks: Tracks = None
 
 
-def default_conf(saved):
-    """The threshold when none is given: the best-F1 confidence saved with the weights, else DEFAULT_CONF."""
-    return float(saved or DEFAULT_CONF)
-
-
 class Detector:
     """Load once, call per frame: ``det = Detector("gnv2.onnx"); dets = det(frame_bgr)``.
 
     NMS runs here unless the graph already ends in it (``gnv2 export --nms``); then ``conf`` can only
     raise the export's threshold and ``iou`` is the one baked into the graph. ``conf`` left out is the
-    best-F1 confidence saved with the weights (a gnv2 .pt from training, or its export's metadata), else 0.25.
+    best-F1 confidence saved with the weights (a gnv2 .pt from training, or its export's metadata), else
+    configs/deploy/defaults.yaml's, as are ``iou`` and ``max_det``: the file's deploy card (``self.card``).
+    ``precision`` None is chosen from the CPU's flags where the runtime offers BF16 (OpenVINO); "fp32" forces.
+    ``classes`` (names or indices) keeps only those detections, a class the model lacks refused in one line
+    (``runtime.classes``); ``agnostic`` suppresses overlaps across classes; ``device`` and ``half`` say where a
+    .pt runs (``runtime.device``). ``speed``: the last call's preprocess / inference / postprocess ms per frame.
     """
 
-    def __init__(self, path, conf=None, iou=0.7, max_det=300, threads=None, providers=None, imgsz=None,
-                 tracker=None):
-        conf = None if conf is None else check_fraction(conf, "conf")
-        self.iou = check_fraction(iou, "iou")
-        self.max_det = check_count(max_det, "max_det", 1)
+    def __init__(self, path, conf=None, iou=None, max_det=None, threads=None, providers=None, imgsz=None,
+                 tracker=None, classes=None, agnostic=False, device=None, half=False, precision=None):
+        given = check_thresholds(conf, iou, max_det)  # one error line before any loading
         threads = None if threads is None else check_count(threads, "threads", 1)
-        self.backend = open_backend(path, threads=threads, providers=providers, imgsz=imgsz)
+        providers, torch_device = check_placement(path, device, half, providers)
+        backend = open_backend(path, threads=threads, providers=providers, imgsz=imgsz, precision=precision)
+        self.backend = place(backend, torch_device, half)
         self.meta = self.backend.meta
-        self.conf = default_conf(self.meta.get("conf")) if conf is None else conf
-        self.names = list(self.meta["names"])
+        self.card, self.precision = replace(backend.card, **given), backend.precision
+        self.conf, self.iou, self.max_det = self.card.conf, self.card.iou, self.card.max_det
+        self.names = list(self.card.names)
         self.imgsz = resolve_imgsz(imgsz, self.meta, path)
         self.end2end = bool(self.meta.get("end2end"))
         self.in_graph_nms = bool(self.meta.get("nms"))
+        self.classes = None if classes is None else class_ids(classes, self.names)
+        self.agnostic = bool(agnostic)
+        if self.agnostic and self.in_graph_nms:
+            raise UserError(f"agnostic NMS: {path} ends in its own (class-wise) NMS; export it without --nms")
+        self.speed, self.warned = {}, set()  # the last call's ms per frame; default mask classes warned about
         self.tracker = ByteTracker(TrackerConfig() if tracker is None else tracker)  # Detector.track's stream
 
     def __call__(self, frame):
@@ -145,13 +153,19 @@ class Detector:
 
     def detect_batch(self, frames, conf=None):
         """One ``Detections`` per BGR frame (frames may differ in size), scores above ``conf`` (None: self.conf)."""
+        stamps = [time.perf_counter()]
         frames = [as_bgr(f) for f in frames]
         x, ratio_pads = preprocess(frames, self.imgsz)
-        dets = self.postprocess(self.backend.run(x.numpy()), len(frames), conf)
+        stamps.append(time.perf_counter())
+        raw = self.backend.run(x.numpy())
+        stamps.append(time.perf_counter())
+        dets = self.postprocess(raw, len(frames), conf)
         out = []
         for det, rp, frame in zip(dets, ratio_pads, frames):
             det = scale_boxes(np.asarray(det, np.float32), rp, frame.shape[:2])
             out.append(Detections.from_array(det, self.names))
+        stamps.append(time.perf_counter())
+        self.speed = {k: (b - a) * 1e3 / len(frames) for k, a, b in zip(SPEED_KEYS, stamps, stamps[1:])}
         return out
 
     def track(self, frame, t=None, classes=DYNAMIC_CLASSES, dilate=8):
@@ -163,7 +177,7 @@ class Detector:
         ``reset_tracks()`` before another stream.
         """
         return self.track_with(self.tracker, frame, time.monotonic() if t is None else t,
-                               mask_classes(classes, self.names), dilate)
+                               mask_classes(classes, self.names, self.warned), dilate)
 
     def reset_tracks(self):
         self.tracker.reset()
@@ -186,12 +200,12 @@ class Detector:
 
         A live source that stops is reopened up to ``reconnect`` times (sources.FrameReader); one that
         never opens raises a UserError on the first ``next``. Mask classes the model lacks are ignored
-        (a model with none of the default ones gives empty masks); naming only unknown ones is an error.
+        with a warning (a model with none of the default ones gives empty masks); naming one is an error.
         ``track=True`` tracks the frames with a tracker of this stream's own (``frame_time`` clocks them)
         and gives each result its ``Tracks`` and their mask. ``credentials`` (``"user:password"`` or a pair,
         e.g. from ``os.environ``) join a stream URL only when it opens; ``log``: a file for OpenCV's lines.
         """
-        known = mask_classes(classes, self.names)
+        known = mask_classes(classes, self.names, self.warned)
         reader = source if isinstance(source, FrameReader) else FrameReader(source, reconnect, backoff, timeout,
                                                                             credentials=credentials, log=log)
         tracker = ByteTracker(self.tracker.config) if track else None
@@ -209,20 +223,12 @@ class Detector:
         """Per-image (N, 6) detections above ``conf`` (the deploy confidence when None)."""
         conf = self.conf if conf is None else conf
         if self.in_graph_nms:
-            return [d[d[:, 4] > conf] for d in split_by_image(output, batch)]
+            keep = (lambda d: d[:, 4] > conf) if self.classes is None else (
+                lambda d: (d[:, 4] > conf) & np.isin(d[:, 5].astype(np.int64), self.classes))
+            return [d[keep(d)] for d in split_by_image(output, batch)]
         dets = postprocess(torch.from_numpy(output), conf=conf, iou=self.iou, max_det=self.max_det,
-                           end2end=self.end2end)
+                           end2end=self.end2end, classes=self.classes, agnostic=self.agnostic)
         return [d.numpy() for d in dets]
-
-
-def mask_classes(classes, names):
-    """The mask classes of ``classes`` the model knows; naming only unknown ones is an error (not an
-    always-empty mask), but the default ones may all be missing (a model with neither gives empty masks)."""
-    classes = (classes,) if isinstance(classes, (str, int)) else tuple(classes)
-    known = tuple(c for c in classes if not isinstance(c, str) or c in names)
-    if not known and classes != DYNAMIC_CLASSES:
-        class_filter(Detections.from_array(np.zeros((0, 6)), names), classes)  # raises, naming them
-    return known
 
 
 def frame_time(reader, index):
@@ -259,23 +265,12 @@ def preprocess(frames, imgsz):
 def class_filter(detections, classes):
     """Boolean (N,) mask of detections whose class is in ``classes`` (names or indices; None = all).
 
-    Names the model does not know are skipped (the default ("person", "cow") must work for any model),
-    but asking only for unknown names is a mistake worth an error, not an always-empty mask.
+    A class the model lacks is a UserError naming it; of the default ``DYNAMIC_CLASSES`` those the model
+    lacks are left out (``runtime.classes``), so the default works for any model.
     """
     if classes is None:
         return np.ones(len(detections), bool)
-    wanted, unknown = set(), []
-    for c in ([classes] if isinstance(classes, (str, int)) else classes):
-        if isinstance(c, str):
-            if c in detections.names:
-                wanted.add(detections.names.index(c))
-            else:
-                unknown.append(c)
-        else:
-            wanted.add(int(c))
-    if not wanted and unknown:
-        raise UserError(f"classes {unknown} are not among the model's classes {detections.names}")
-    return np.isin(detections.classes, sorted(wanted))
+    return np.isin(detections.classes, class_ids(classes, detections.names))
 
 
 def tracked_detections(tracked, names, detections=None):

@@ -12,7 +12,8 @@ from dataclasses import dataclass
 import cv2
 import numpy as np
 
-from gnv2.runtime.detector import DYNAMIC_CLASSES, dynamic_mask, filter_keypoints
+from gnv2.runtime.classes import DYNAMIC_CLASSES, mask_classes
+from gnv2.runtime.detector import dynamic_mask, filter_keypoints
 from gnv2.utils.errors import UserError
 
 FEATURE_KINDS = ("orb",)
@@ -48,11 +49,8 @@ class KeypointFilter:
             raise UserError(f"--features {kind!r}: choose one of {', '.join(FEATURE_KINDS)}")
         if int(n) < 1:
             raise UserError(f"--nfeatures must be >= 1, got {n}")
-        if not set(classes) & set(names):
-            raise UserError(f"--features {kind}: the model has none of the dynamic classes {list(classes)} "
-                            f"(its classes: {list(names)[:8]}{' ...' if len(names) > 8 else ''}), so nothing "
-                            "would be filtered; use a model trained on them")
-        self.kind, self.classes, self.dilate = kind, tuple(classes), int(dilate)
+        # named classes the model lacks: an error; default ones: a warning, nothing masked for them
+        self.kind, self.classes, self.dilate = kind, mask_classes(classes, names), int(dilate)
         self.orb = cv2.ORB_create(nfeatures=int(n))
 
     def detect(self, frame):

@@ -23,10 +23,13 @@ from tqdm import tqdm
 from gnv2.datasets.imageio import ImageDecodeError, encode_image, read_image
 from gnv2.runtime.detector import Detector
 from gnv2.runtime.features import KeypointFilter, draw_keypoints, shade_mask
+from gnv2.runtime.formats import precision_line
+from gnv2.runtime.predict_text import Report
 from gnv2.runtime.sources import FrameReader
 from gnv2.utils.checks import check_count, check_out_dir, check_out_not_in_sources
 from gnv2.utils.errors import DataError, UserError, WriteError
-from gnv2.utils.fileio import atomic_write_bytes, atomic_write_text, make_dirs, output_stems, safe_name
+from gnv2.utils.fileio import (atomic_write_bytes, atomic_write_text, make_dirs, next_run_dir, output_stems,
+                               safe_name)
 
 LOG = logging.getLogger("gnv2.runtime")
 
@@ -65,15 +68,17 @@ def detections_record(name, shape, detections, features=None):
     return record if features is None else dict(record, features=features.to_record())
 
 
-def predict_images(detector, paths, out, skip_unreadable=False, features=None, root=None):
+def predict_images(detector, paths, out, skip_unreadable=False, features=None, root=None, report=None):
     """Annotated image + ``<stem>.json`` per path into ``out`` (names: ``output_stems``); the records.
 
     With ``skip_unreadable`` (a folder of frames) a frame that cannot be decoded is skipped with one
     warning line, as training and validation skip it; a single image that cannot be read is an error.
+    ``report`` (a predict_text.Report) hears of each image (a line, a label file).
     """
-    records = []
+    records, report = [], report or Report(out)
     stems = dict(zip(paths, output_stems(paths, root)))
-    for path in tqdm(paths, desc="predict", leave=False, disable=len(paths) < 2):
+    quiet = len(paths) < 2 or report.echo is not None  # the lines are the progress
+    for i, path in enumerate(tqdm(paths, desc="predict", leave=False, disable=quiet)):
         try:
             frame = read_image(path)
         except ImageDecodeError as e:
@@ -82,6 +87,7 @@ def predict_images(detector, paths, out, skip_unreadable=False, features=None, r
             LOG.warning("skipping %s: %s", path, e)
             continue
         dets = detector(frame)
+        report.frame(f"image {i + 1}/{len(paths)} {safe_name(path)}", stems[path], frame.shape, dets, detector.speed)
         split = features(frame, dets) if features else None
         atomic_write_bytes(out / f"{stems[path]}.jpg", encode_image(annotate(frame, dets, split)))
         record = detections_record(safe_name(path.name), frame.shape, dets, split)
@@ -178,9 +184,10 @@ class VideoFile:
             raise WriteError(self.path, e) from None
 
 
-def predict_stream(detector, reader, out, features=None, max_frames=None):
+def predict_stream(detector, reader, out, features=None, max_frames=None, report=None):
     """Annotated ``<stem>.mp4`` and a record per frame of a video or live source (a FrameReader) into
-    ``out``: a video's as ``<stem>.json`` (a list), a live source's as ``<stem>.jsonl`` (a line per frame).
+    ``out``: a video's as ``<stem>.json`` (a list), a live source's as ``<stem>.jsonl`` (a line per frame);
+    ``report`` hears of each frame (a line, a label file ``<stem>_<frame>.txt``).
 
     Frames are handled as they come; Ctrl-C closes the video and the records (so both stay readable)
     and raises StreamInterrupted with the records so far.
@@ -189,16 +196,19 @@ def predict_stream(detector, reader, out, features=None, max_frames=None):
     stem = safe_name(source.stem)
     video = VideoFile(out / f"{stem}.mp4", reader.fps)
     sink = JsonLines(out / f"{stem}.jsonl") if source.live else JsonList(out / f"{stem}.json")
+    report, total = report or Report(out), stream_total(reader, max_frames)
 
     def render(result):
         frame, dets = result.frame, result.detections
+        which = f"frame {result.index + 1}/{total}" if total else f"frame {result.index + 1}"
+        report.frame(f"{which} {result.name}", f"{stem}_{result.index}", frame.shape, dets, detector.speed)
         split = features(frame, dets) if features else None
         record = dict(detections_record(result.name, frame.shape, dets, split), frame=result.index,
                       time=round(result.time, 3))
         return annotate(frame, dets, split), record
 
-    return write_stream(detector.stream(reader, max_frames=max_frames), render, video, sink,
-                        stream_total(reader, max_frames))
+    return write_stream(detector.stream(reader, max_frames=max_frames), render, video, sink, total,
+                        bar=report.echo is None)
 
 
 def stream_total(reader, max_frames):
@@ -206,12 +216,12 @@ def stream_total(reader, max_frames):
     return min([n for n in (reader.total, max_frames) if n], default=None)
 
 
-def write_stream(results, render, video, sink, total=None, desc="predict"):
+def write_stream(results, render, video, sink, total=None, desc="predict", bar=True):
     """``render(result) -> (image, record)`` for each result as it comes: the image into ``video``, the
     record into ``sink``; returns the records. Ctrl-C closes the video and the records (so both stay
-    readable) and raises StreamInterrupted with the records so far."""
+    readable) and raises StreamInterrupted with the records so far. ``bar``: a progress bar."""
     records, interrupted = [], False
-    bar = tqdm(desc=desc, unit="frame", total=total, leave=False)
+    bar = tqdm(desc=desc, unit="frame", total=total, leave=False, disable=not bar)
     try:
         for result in results:
             image, record = render(result)
@@ -239,10 +249,11 @@ def stream_fps(records):
     return (len(times) - 1) / span if span > 0 else None
 
 
-def predict_source(detector, source, out, features=None, max_frames=None, reconnect=5):
+def predict_source(detector, source, out, features=None, max_frames=None, reconnect=5, report=None):
     """Dispatch on ``source`` (anything sources.classify_source takes, or a FrameReader): images and
     folders per image, videos and live sources per frame; ``features`` (a KeypointFilter) adds the
-    kept/dropped keypoints to each picture and record; ``max_frames`` stops after that many frames.
+    kept/dropped keypoints to each picture and record; ``max_frames`` stops after that many frames;
+    ``report`` (a predict_text.Report for ``out``) prints a line per frame and writes ``save_txt`` labels.
 
     The source (a live one is opened here) and ``out`` are checked before anything is written, so a
     refused call leaves no folder.
@@ -254,10 +265,10 @@ def predict_source(detector, source, out, features=None, max_frames=None, reconn
         paths = list(reader.source.paths[:max_frames])
         folder = Path(reader.source.given) if reader.source.kind == "folder" else None
         return predict_images(detector, paths, out, skip_unreadable=folder is not None, features=features,
-                              root=folder)
+                              root=folder, report=report)
     with reader:
         make_dirs(out)
-        return predict_stream(detector, reader, out, features, max_frames)
+        return predict_stream(detector, reader, out, features, max_frames, report)
 
 
 def check_out(source, out) -> Path:
@@ -271,19 +282,44 @@ def check_out(source, out) -> Path:
     return out
 
 
-def predict(weights, source, out="runs/predict", conf=None, iou=0.7, max_det=300, threads=None, imgsz=None,
-            features=None, nfeatures=1000, max_frames=None, reconnect=5, credentials=None, log=None):
-    """What ``gnv2 predict`` does: check the source and ``out``, load ``weights`` once, run, save; the records.
+def predict(weights, source, out=None, conf=None, iou=None, max_det=None, threads=None, imgsz=None,
+            features=None, nfeatures=1000, max_frames=None, reconnect=5, credentials=None, log=None,
+            classes=None, agnostic=False, device=None, half=False, save_txt=False, save_conf=False,
+            project="runs/predict", name="exp", exist_ok=False, echo=None, precision=None):
+    """What ``gnv2 predict`` does: check the source and the output folder, load ``weights`` once, run, save;
+    the records.
 
+    The output folder is ``out`` when given, else a new ``project/name`` per run (``exp``, ``exp2``, ...;
+    ``exist_ok`` reuses ``name``: train's rule, ``next_run_dir``). ``classes`` (names or indices) keeps
+    those detections, ``agnostic`` suppresses across classes, ``device`` / ``half`` place a .pt
+    (``Detector``); ``save_txt`` writes YOLO labels to ``OUT/labels`` (``save_conf``: with the score);
+    ``echo`` (e.g. ``print``) gets a line per image or frame and the closing speed line.
     ``features="orb"`` splits each frame's ORB keypoints (``nfeatures`` of them) by the dynamic mask;
     ``reconnect`` bounds the reopening tries of a live source that drops (0: none); ``credentials`` and
     ``log`` are FrameReader's (a URL's user:password kept apart; OpenCV's and FFmpeg's lines). The records are also
     returned, so a days-long live run grows by one small record a frame: a robot loops ``Detector.stream``.
     """
+    out = predict_folder(out, project, name, exist_ok)
     reader = FrameReader(source, reconnect=reconnect, credentials=credentials, log=log)
     if max_frames is not None:
         check_count(max_frames, "max_frames", 1)
     check_out(reader.source, out)
-    detector = Detector(weights, conf=conf, iou=iou, max_det=max_det, threads=threads, imgsz=imgsz)
+    detector = Detector(weights, conf=conf, iou=iou, max_det=max_det, threads=threads, imgsz=imgsz, classes=classes,
+                        agnostic=agnostic, device=device, half=half, precision=precision)
+    if echo and precision_line(weights, detector.precision):
+        echo(precision_line(weights, detector.precision))  # chosen from the CPU's flags: say which
     splitter = KeypointFilter(detector.names, features, nfeatures) if features else None
-    return predict_source(detector, reader, out, splitter, max_frames)
+    report = Report(out, echo, save_txt, save_conf)
+    try:
+        return predict_source(detector, reader, out, splitter, max_frames, report=report)
+    finally:
+        report.close(detector.imgsz)
+
+
+def predict_folder(out=None, project="runs/predict", name="exp", exist_ok=False) -> Path:
+    """``out`` when given, else ``project/name`` made new for this run (``next_run_dir``, train's rule)."""
+    if out is not None:
+        return Path(out)
+    if not str(name).strip() or Path(str(name)).name != str(name):
+        raise UserError(f"--name {name!r}: a run folder's name, without '/' (the folder goes under --project)")
+    return next_run_dir(project, name, exist_ok)

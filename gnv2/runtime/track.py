@@ -102,9 +102,9 @@ def track_frames(detector, reader, out, max_frames=None, classes=DYNAMIC_CLASSES
                         stream_total(reader, max_frames), desc="track")
 
 
-def track(weights, source, out="runs/track", conf=None, iou=0.7, max_det=300, threads=None, imgsz=None,
+def track(weights, source, out="runs/track", conf=None, iou=None, max_det=None, threads=None, imgsz=None,
           max_frames=None, reconnect=5, credentials=None, log=None, track_high=None, track_low=None,
-          track_buffer=None, mask_hold=None):
+          track_buffer=None, mask_hold=None, precision=None):
     """What ``gnv2 track`` does: check the settings, the source and ``out``, load ``weights`` once, track,
     save; the records (a robot loops ``Detector.stream(source, track=True)`` instead). The source settings
     are ``predict``'s; ``track_*`` and ``mask_hold`` are ``tracker_config``'s."""
@@ -112,7 +112,8 @@ def track(weights, source, out="runs/track", conf=None, iou=0.7, max_det=300, th
     reader = FrameReader(source, reconnect=reconnect, credentials=credentials, log=log)
     max_frames = None if max_frames is None else check_count(max_frames, "max_frames", 1)
     out = check_out(reader.source, out)
-    detector = Detector(weights, conf=conf, iou=iou, max_det=max_det, threads=threads, imgsz=imgsz, tracker=config)
+    detector = Detector(weights, conf=conf, iou=iou, max_det=max_det, threads=threads, imgsz=imgsz, tracker=config,
+                        precision=precision)
     with reader:
         make_dirs(out)
         return track_frames(detector, reader, out, max_frames)

@@ -76,9 +76,14 @@ def test_drawn_points_are_green_where_kept_and_red_where_dropped(finder):
     assert split.mask[px[~keep, 1], px[~keep, 0]].all() and not split.mask[px[keep, 1], px[keep, 0]].any()
 
 
-def test_a_model_without_dynamic_classes_is_refused_in_one_line(tmp_path, capsys):
+def test_a_model_without_dynamic_classes_warns_once_and_drops_no_keypoint(tmp_path, capsys, caplog):
+    # issue 21: the default mask classes missing are a warning and an empty mask (a named one is refused)
     other = colour_finder_onnx(tmp_path / "other.onnx", imgsz=320, names=("sheep", "dog"))
     cv2.imwrite(str(tmp_path / "f.png"), textured_frame())
     code, out, err = run_cli(["predict", "--weights", other, "--source", tmp_path / "f.png", "--out", tmp_path / "o",
                               "--features", "orb"], capsys)
-    assert code == 2 and len(err.strip().splitlines()) == 1 and "dynamic classes" in err
+    assert code == 0, err
+    warnings = [r.getMessage() for r in caplog.records if r.levelname == "WARNING"]
+    assert len(warnings) == 1 and "no class 'person' or 'cow'" in warnings[0], warnings
+    features = json.loads((tmp_path / "o" / "f.json").read_text())["features"]
+    assert features["keypoints"] > 0 and features["dropped"] == 0

@@ -86,7 +86,8 @@ def test_predict_reads_a_video_file_frame_by_frame(finder, tmp_path, capsys):
     assert len(records) == 3
     for i, r in enumerate(records):
         check_frame_record(r, i, f"clip.avi#{i}")
-    assert out.startswith("3 frame(s), 6 detection(s), ") and " FPS -> " in out
+    summary = out.strip().splitlines()[-1]  # after a line per frame and the speed line (issue 21)
+    assert summary.startswith("3 frame(s), 6 detection(s), ") and " FPS -> " in summary
     assert video_frames(tmp_path / "o" / "clip.mp4") == 3
 
 
@@ -102,7 +103,8 @@ def test_predict_reads_an_http_mjpeg_stream(finder, tmp_path, capsys):
     for i, r in enumerate(records):
         check_frame_record(r, i, f"{stem}#{i}")
     assert [r["time"] for r in records] == sorted(r["time"] for r in records)
-    assert out.startswith("6 frame(s), 12 detection(s), ") and " FPS -> " in out
+    summary = out.strip().splitlines()[-1]  # after a line per frame and the speed line (issue 21)
+    assert summary.startswith("6 frame(s), 12 detection(s), ") and " FPS -> " in summary
     assert video_frames(tmp_path / "o" / f"{stem}.mp4") == 6
     assert camera.connections == 1
 

@@ -2,22 +2,53 @@
 
 #include <algorithm>
 #include <cmath>
+#include <iostream>
 #include <stdexcept>
+
+#include "text.hpp"
 
 namespace gnv2 {
 
+const std::vector<std::string> DYNAMIC_CLASSES{"person", "cow"};
+
+namespace {
+// "3 classes: person, dog, cat" (the first 8, then "...") for messages, as gnv2.runtime.classes.shown_names.
+std::string shown_names(const std::vector<std::string>& names) {
+    std::string head;
+    for (size_t i = 0; i < names.size() && i < 8; ++i) head += (i ? ", " : "") + names[i];
+    return std::to_string(names.size()) + " classes: " + head + (names.size() > 8 ? ", ..." : "");
+}
+
+std::string quoted_list(const std::vector<std::string>& items, const char* sep) {
+    std::string s;
+    for (const std::string& item : items) s += (s.empty() ? "" : sep) + ("'" + item + "'");
+    return s;
+}
+}  // namespace
+
 std::vector<int> class_indices(const std::vector<std::string>& names, const std::vector<std::string>& wanted) {
+    const bool given = !wanted.empty();
     std::vector<int> out;
-    for (const std::string& w : wanted) {
+    std::vector<std::string> missing;
+    for (const std::string& w : given ? wanted : DYNAMIC_CLASSES) {
         auto it = std::find(names.begin(), names.end(), w);
         if (it != names.end()) out.push_back(static_cast<int>(it - names.begin()));
+        else missing.push_back(w);
     }
-    if (out.empty() && !wanted.empty()) {
-        std::string all;
-        for (const std::string& n : names) all += (all.empty() ? "" : ",") + n;
-        throw std::runtime_error("--classes: none of the names is among the model's classes (" + all + ")");
-    }
+    if (missing.empty()) return out;
+    if (given)
+        throw std::runtime_error("--classes: " + quoted_list(missing, ", ") + (missing.size() > 1 ? " are" : " is") +
+                                 " not among the model's classes (" + shown_names(names) + ")");
+    std::cerr << "slam_frontend: warning: the model has no class " << quoted_list(missing, " or ") << " (its "
+              << shown_names(names) << "): nothing is masked for " << (missing.size() > 1 ? "them" : "it")
+              << " (the default mask classes: person, cow)\n";
     return out;
+}
+
+std::vector<std::string> class_list(const std::string& value) {
+    std::vector<std::string> names = split_commas(value);
+    if (names.empty()) throw std::invalid_argument("--classes: name at least one class (a,b)");
+    return names;
 }
 
 PixelRect pixel_rect(double x1, double y1, double x2, double y2, int dilate) {

@@ -19,8 +19,16 @@ struct PixelRect {
     long long x1, y1, x2, y2;  // half-open, may reach outside the frame
 };
 
-// Class indices of `wanted` names in `names`; throws std::runtime_error when none is known (as gnv2 does).
+// The default mask classes, used when --classes is not given (gnv2.runtime.classes.DYNAMIC_CLASSES).
+extern const std::vector<std::string> DYNAMIC_CLASSES;
+
+// Class indices of `wanted` names in `names`, gnv2.runtime.classes' rule: a name given with --classes that the
+// model lacks throws std::runtime_error naming it and the model's first classes; `wanted` empty means the
+// default DYNAMIC_CLASSES, and those the model lacks are a warning on stderr and nothing masked for them.
 std::vector<int> class_indices(const std::vector<std::string>& names, const std::vector<std::string>& wanted);
+
+// --classes a,b as names; an empty list is refused (std::invalid_argument), so it cannot mean the default.
+std::vector<std::string> class_list(const std::string& value);
 
 // The half-open pixel rectangle a box grown by `dilate` px touches.
 PixelRect pixel_rect(double x1, double y1, double x2, double y2, int dilate);

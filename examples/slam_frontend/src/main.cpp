@@ -31,12 +31,11 @@ namespace {
 using gnv2::num;
 using gnv2::number;
 using gnv2::quoted;
-using gnv2::split_commas;
 
 struct Args {
     std::string model, frame, mask_out, draw_out;
     gnv2::DetectorOptions det;
-    std::vector<std::string> classes{"person", "cow"};
+    std::vector<std::string> classes;  // empty: the default mask classes (gnv2::DYNAMIC_CLASSES)
     int dilate = 8;
     int features = 1000;  // ORB-SLAM2's default per frame
     bool points = false;
@@ -58,7 +57,7 @@ Args parse(int argc, char** argv) {
         if (f == "--conf") a.det.conf = static_cast<float>(number(f, value()));
         else if (f == "--iou") a.det.iou = static_cast<float>(number(f, value()));
         else if (f == "--max-det") a.det.max_det = static_cast<int>(number(f, value()));
-        else if (f == "--classes") a.classes = split_commas(value());
+        else if (f == "--classes") a.classes = gnv2::class_list(value());
         else if (f == "--dilate") a.dilate = static_cast<int>(number(f, value()));
         else if (f == "--features") a.features = static_cast<int>(number(f, value()));
         else if (f == "--points") a.points = true;
@@ -116,7 +115,7 @@ int run(const Args& a) {
 
     const auto& names = detector.info().names;
     std::string classes;
-    for (const auto& c : a.classes) classes += (classes.empty() ? "" : ", ") + quoted(c);
+    for (int c : dynamic) classes += (classes.empty() ? "" : ", ") + quoted(names[c]);  // the classes masked
     std::cout << "{\"opencv\": " << quoted(CV_VERSION) << ", \"model\": " << quoted(a.model)
               << ", \"frame\": " << quoted(a.frame) << ", \"width\": " << frame.cols << ", \"height\": " << frame.rows
               << ",\n \"imgsz\": " << detector.info().imgsz << ", \"end2end\": " << (detector.info().end2end ? "true" : "false")

@@ -25,7 +25,7 @@ const char* REPLAY_USAGE =
 
 struct ReplayArgs {
     std::string dets, mask_dir;
-    std::vector<std::string> classes{"person", "cow"};
+    std::vector<std::string> classes;  // empty: the default mask classes (DYNAMIC_CLASSES)
     int dilate = 8;
     double conf = -1;  // also mask this frame's detections scoring above it (gnv2 track_mask's detections); < 0: off
     TrackerConfig tracker;
@@ -41,7 +41,7 @@ ReplayArgs parse_replay(int argc, char** argv) {
         };
         if (f == "--replay") a.dets = value();
         else if (f == "--mask-out") a.mask_dir = value();
-        else if (f == "--classes") a.classes = split_commas(value());
+        else if (f == "--classes") a.classes = class_list(value());
         else if (f == "--dilate") a.dilate = static_cast<int>(number(f, value()));
         else if (f == "--conf") a.conf = number(f, value());
         else if (f == "--hold") a.tracker.hold_s = number(f, value());

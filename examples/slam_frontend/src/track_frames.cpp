@@ -26,7 +26,7 @@ const char* TRACK_USAGE =
 struct TrackArgs {
     std::string model, mask_dir;
     std::vector<std::string> frames;
-    std::vector<std::string> classes{"person", "cow"};
+    std::vector<std::string> classes;  // empty: the default mask classes (DYNAMIC_CLASSES)
     DetectorOptions det;
     TrackerConfig tracker;
     double fps = 25.0;
@@ -54,7 +54,7 @@ TrackArgs parse_track(int argc, char** argv) {
         else if (f == "--track-new") a.tracker.new_track = value();
         else if (f == "--classes") {
             if (i + 1 >= argc) throw std::invalid_argument(f + ": needs a value");
-            a.classes = split_commas(argv[++i]);
+            a.classes = class_list(argv[++i]);
         } else if (f == "--mask-out") {
             if (i + 1 >= argc) throw std::invalid_argument(f + ": needs a value");
             a.mask_dir = argv[++i];
