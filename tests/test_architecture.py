@@ -1,7 +1,7 @@
 """The house's import rule, checked on the source: every ``import`` of every module, the ones inside
 functions included, points down the rooms (see docs/architecture.md).
 
-    utils < models, augment < datasets < runtime < eval < train, export < ablate < cli
+    utils < models, augment < datasets < runtime < eval < train, export < prune < ablate < api < cli
 
 A room may import the rooms below it, never one above it or beside it; ``gnv2`` itself (the package
 ``__init__``: ``__version__`` and lazy names) and ``gnv2.utils`` are open to all.
@@ -22,8 +22,10 @@ ALLOWED = {
     "eval": {"runtime", "models", "datasets", "augment"},
     "train": {"eval", "runtime", "models", "datasets", "augment"},
     "export": {"eval", "runtime", "models", "datasets", "augment"},
-    "ablate": {"train", "export", "eval", "runtime", "models", "datasets", "augment"},  # export: latency columns
-    "cli": {"ablate", "train", "export", "eval", "runtime", "models", "datasets", "augment"},
+    "prune": {"train", "export", "eval", "runtime", "models", "datasets", "augment"},  # fine-tunes, latency
+    "ablate": {"prune", "train", "export", "eval", "runtime", "models", "datasets", "augment"},  # export: latency columns
+    "api": {"ablate", "prune", "train", "export", "eval", "runtime", "models", "datasets", "augment"},  # gnv2.Model
+    "cli": {"api", "ablate", "prune", "train", "export", "eval", "runtime", "models", "datasets", "augment"},
     "gnv2": set(),  # the package __init__: lazy names only
 }
 TOP_LEVEL = {"__init__": "gnv2", "__main__": "cli"}  # files directly under gnv2/

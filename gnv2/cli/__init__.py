@@ -24,6 +24,7 @@ COMMANDS = {
     "predict": ("predict", "run a detector on images, a video, a camera or a stream"),
     "track": ("track", "give detections track ids (ByteTrack) and a person/cow mask that holds through dropouts"),
     "bench": ("bench", "latency of models and formats, side by side"),
+    "prune": ("prune", "structured channel pruning to a GFLOPs ratio, fine-tuned with distillation"),
 }
 
 

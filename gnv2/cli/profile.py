@@ -11,10 +11,13 @@ BASELINE = "yolov8s"
 
 
 def add_arguments(p):
-    p.add_argument("model", nargs="?", help="zoo name (yolov8s, gnv2, ...) or a model YAML path")
+    p.add_argument("model", nargs="?", help="zoo name (yolov8s, gnv2, ...), a model YAML path or a .pt (a pruned one too)")
     p.add_argument("--all", action="store_true", help="every zoo model, as the paper's tables")
     p.add_argument("--nc", type=int, default=None, help="number of classes (default: 80 for one model, 2 for --all)")
-    p.add_argument("--imgsz", type=int, default=640, help="square input size, a multiple of 32")
+    from gnv2.utils.defaults import load_deploy_defaults
+
+    size = load_deploy_defaults()["imgsz"]  # the deploy card's default size
+    p.add_argument("--imgsz", type=int, default=size, help=f"square input size, a multiple of 32 (default {size})")
     p.add_argument("--json", action="store_true", help="one JSON object per line")
     add_latency_arguments(p)  # --all only: one model's latency is `gnv2 bench --models MODEL`
 
@@ -35,7 +38,12 @@ def run(args):
     check_latency_arguments(args)
     if not args.all:
         nc = 80 if args.nc is None else args.nc
-        _print([profile_model(args.model, nc=nc, imgsz=args.imgsz)], args.json, tables=None)
+        model = None
+        if str(args.model).lower().endswith(".pt"):  # trained or pruned weights: the model the file defines
+            from gnv2.runtime.loader import load_model
+
+            model = load_model(args.model).model
+        _print([profile_model(args.model, nc=nc, imgsz=args.imgsz, model=model)], args.json, tables=None)
         return 0
     nc = 2 if args.nc is None else args.nc
     tables = load_grid(PAPER_GRID).tables  # the paper's tables live in configs/ablation only
@@ -49,10 +57,10 @@ def run(args):
 
 def add_latency(rows, nc, imgsz, int8, rounds):
     """Time every row's zoo model (random weights) in one process, into the rows; the table's note line."""
-    from gnv2.export.bench import latency_setup, onnx_latency
+    from gnv2.export.bench import latency_formats, latency_setup, onnx_latency
     from gnv2.models import build_model
 
-    formats = ["onnx"] + (["onnx-int8"] if int8 else [])
+    formats = latency_formats(int8)
     timed = onnx_latency({r["model"]: (build_model(r["model"], nc=nc), imgsz) for r in rows}, formats, runs=rounds)
     for r in rows:
         r.update(latency_values(timed[r["model"]]))

@@ -52,12 +52,13 @@ class C2f(RepeatedBlock, nn.Module):
         self.cv1 = Conv(c1, 2 * self.c, 1, 1)
         self.cv2 = Conv((2 + n) * self.c, c2, 1)
         self.m = nn.ModuleList(self.make_block(self.c, shortcut, g) for _ in range(n))
+        self.split = None  # (straight, into the blocks) widths of cv1's output once pruned (gnv2.prune)
 
     def make_block(self, c, shortcut, g):
         return Bottleneck(c, c, shortcut, g, k=(3, 3), e=1.0)
 
     def forward(self, x):
-        y = list(self.cv1(x).chunk(2, 1))
+        y = list(self.cv1(x).split(self.split or (self.c, self.c), 1))  # split: a pruned model's halves
         for m in self.m:
             y.append(m(y[-1]))
         return self.cv2(torch.cat(y, 1))

@@ -6,6 +6,7 @@ import torch
 from torch import nn
 
 from gnv2.models.parser import build_layers, pick_scale, read_rows
+from gnv2.models.widths import apply_widths
 
 
 class DetectionModel(nn.Module):
@@ -29,6 +30,8 @@ class DetectionModel(nn.Module):
         scale, scaling = pick_scale(cfg, scale, source)
         rows = read_rows(cfg, source, lines)
         self.layers, self.save = build_layers(rows, nc, scaling, source)
+        if cfg.get("widths"):  # a pruned model's inner widths (gnv2.models.widths)
+            apply_widths(self, cfg["widths"], source)
         cfg.update(nc=nc, scale=scale)
         self.yaml = cfg
         self.model_name = model_name or cfg.get("name") or str(source)

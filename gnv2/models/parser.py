@@ -11,7 +11,7 @@ from gnv2.utils.errors import ConfigError
 from gnv2.utils.yaml_io import at, check_keys, expect, plain, read_mapping
 
 SECTIONS = ("backbone", "head")
-MODEL_KEYS = ("nc", "name", "scale", "scales", "depth_multiple", "width_multiple", *SECTIONS)
+MODEL_KEYS = ("nc", "name", "scale", "scales", "depth_multiple", "width_multiple", "widths", *SECTIONS)
 MAX_REPEATS = 100  # a row's repeat count; the zoo's largest is 9 (times the depth multiple)
 MAX_CHANNELS = 16384  # any number in a row's arguments; the zoo's largest channel count is 1024
 

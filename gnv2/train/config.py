@@ -15,8 +15,9 @@ from gnv2.utils.yaml_io import BOOL_HINT, LineDict, as_bool, at, read_mapping
 
 INT_RANGES = {"epochs": (1, MAX_EPOCHS), "batch": (1, MAX_BATCH), "imgsz": (32, MAX_IMGSZ)}  # others: 0..MAX_COUNT
 CONV_KERNELS = ("direct", "row-depthwise", "winograd")  # gnv2.train.kernel_choice.KERNEL_SETS, without torch
-RUN_PATHS = ("model", "data", "weights", "cache_dir")  # recorded as typed and as resolved (args.yaml 'resolved:')
-RECORDS = ("stopped_early", "resolved", "threads")  # a patience stop; RUN_PATHS made absolute; CPU threads
+RUN_PATHS = ("model", "data", "weights", "cache_dir", "teacher")  # recorded as typed and as resolved (args.yaml 'resolved:')
+RECORDS = ("stopped_early", "resolved", "threads", "precision")  # a patience stop; RUN_PATHS made absolute;
+# CPU threads; the precision that ran (gnv2.train.amp)
 
 
 def read_config_file(path) -> dict:

@@ -25,15 +25,18 @@ from gnv2.models.io import read_checkpoint
 from gnv2.models.zoo import model_from_config
 from gnv2.train import checkpoint as ckpt_io
 from gnv2.train import ddp
+from gnv2.train.amp import autocast, float_predictions, train_precision
+from gnv2.train.amp import describe as describe_precision
 from gnv2.train.config import resolved_paths
 from gnv2.train.early_stop import EarlyStop
 from gnv2.train.ema import ModelEMA, unwrap
+from gnv2.train.distill import build_distiller
 from gnv2.train.loss import build_loss
 from gnv2.train.kernel_choice import apply_kernels, describe, kernel_set
 from gnv2.train.optim import (accumulation_steps, apply_warmup, auto_recipe, build_optimizer, build_scheduler,
                               lr_lambda, scaled_weight_decay, warmup_iters)
 from gnv2.train.records import LOSS_NAMES, RunFolder, epoch_row, next_run_dir
-from gnv2.train.reporting import write_final_report
+from gnv2.train.reporting import plot_labels_figure, plot_train_batch, print_start_up, write_final_report
 from gnv2.train.transfer import start_model, transfer_into
 from gnv2.train.val_loss import PredictWithMaps, batch_loss
 from gnv2.utils.errors import ConfigError, UserError
@@ -87,10 +90,15 @@ class Trainer:
         if resumed and self.dist.is_main:
             note_thread_change(resumed["config"].get("threads"))
         model = self._build_model(resumed)
+        if self.dist.is_main:  # versions, device, 'summary: N layers, P parameters, G gradients, F GFLOPs'
+            print_start_up(model, self.cfg["model"], self.device, self.cfg["imgsz"])
         self.loss_fn = build_loss(model, self.cfg).to(self.device)
+        self.distiller = build_distiller(self.cfg, model, self.names, self.device, self._path("teacher"))  # --teacher
         self._build_loaders(data)
         self._resolve_auto_settings(model)
         self._open_run_folder(resumed)
+        if not resumed:
+            plot_labels_figure(self.run, self.cfg, self.train_loader.dataset, self.names)  # labels.jpg
         if self.cfg["weights"] and not resumed:  # start from another model's tensors (gnv2.train.transfer)
             transfer_into(model, self.cfg["weights"], self.run)
         self._build_optimization(model)
@@ -110,7 +118,7 @@ class Trainer:
 
     def _record(self, **extra) -> dict:
         """What args.yaml and the checkpoints record: the settings, every path also resolved, the thread count."""
-        return dict(self.cfg, resolved=self.resolved, threads=torch.get_num_threads(), **extra)
+        return dict(self.cfg, resolved=self.resolved, threads=torch.get_num_threads(), precision=self.precision, **extra)
 
     def _build_model(self, resumed):
         torch.manual_seed(self.cfg["seed"])  # same initial weights on every rank
@@ -133,10 +141,12 @@ class Trainer:
         self.cfg.update(chosen)
         self.cfg["conv_kernel"] = kernel_set(self.cfg["conv_kernel"], self.device.type)
         counts = apply_kernels(model, self.cfg["conv_kernel"])
+        self.precision = train_precision(self.cfg["amp"], self.device.type)  # gnv2.train.amp: a CPU fact
         if self.dist.is_main:
             if reason:
                 tqdm.write(f"optimizer auto: {reason}")
             tqdm.write(describe(self.cfg["conv_kernel"], counts))
+            tqdm.write(describe_precision(self.precision, self.cfg["amp"], self.device.type))
 
     def _open_run_folder(self, resumed):
         """Rank 0 picks the folder (a resumed run keeps its own) and tells the others."""
@@ -226,6 +236,7 @@ class Trainer:
                    desc=f"epoch {epoch + 1}/{self.cfg['epochs']}", disable=not self.dist.is_main, dynamic_ncols=True)
         for i, batch in bar:
             parts = self.train_step(batch, epoch, i)
+            plot_train_batch(self.run, self.cfg, batch, self.names, epoch, i)  # train_batch0..2.jpg
             loss_sum += parts
             count += 1
             mean = loss_sum / count
@@ -247,11 +258,13 @@ class Trainer:
         if ni <= self.n_warmup:
             accumulate = apply_warmup(self.optimizer, ni, self.n_warmup, epoch, self.lf, self.cfg, self.cfg["batch"])
         images = batch["images"].to(self.device, non_blocking=True).float() / 255.0
-        if self.cuda and self.cfg["channels_last"]:
+        if self.cfg["channels_last"]:  # on the CPU the batch alone: every activation follows (gnv2.train.amp)
             images = images.contiguous(memory_format=torch.channels_last)
-        with torch.autocast("cuda", enabled=self.cuda and self.cfg["amp"]):
+        with autocast(self.precision, self.device.type):  # FP16 on CUDA, BF16 on a native-BF16 CPU (amp: true)
             preds = self.model(images)
-        loss, parts = self.loss_fn(preds, batch["targets"].to(self.device))
+        loss, parts = self.loss_fn(float_predictions(preds), batch["targets"].to(self.device))
+        if self.distiller is not None:  # frozen teacher, held here and never inside the student
+            loss = loss + self.distiller(images, preds)
         parts = ddp.all_reduce_mean(parts, self.dist).cpu()
         if not bool(torch.isfinite(parts).all()):
             files = ", ".join(str(p) for p in batch["paths"])
@@ -272,6 +285,8 @@ class Trainer:
         self.optimizer.zero_grad(set_to_none=True)
         if self.ema is not None:
             self.ema.update(self.model)
+        if self.distiller is not None:
+            self.distiller.step(self.dist)
         self.opt_steps += 1
         self._stepped = True
 
@@ -298,6 +313,8 @@ class Trainer:
             self.best_fitness = max(self.best_fitness, fit) if metrics is not None else self.best_fitness
             row = epoch_row(epoch + 1, losses, lrs, metrics, fit, seconds, time.time() - t)
             self.run.append(row)
+            if self.distiller is not None:
+                self.distiller.end_epoch(epoch, self.run.dir)
             if metrics is not None:
                 tqdm.write(f"epoch {epoch + 1}: P {metrics.precision:.3f} R {metrics.recall:.3f} "
                            f"mAP50 {metrics.map50:.3f} mAP50-95 {metrics.map:.3f}")

@@ -20,8 +20,8 @@ patience: 100          # stop when validation fitness has not improved for this 
 plots: true            # results.png, PR/confusion PNGs, prediction grid
 cache_dir: null        # optional dataloader cache folder
 sync_bn: false         # convert BatchNorm to SyncBatchNorm under DDP
-amp: true              # mixed precision (CUDA only)
-channels_last: true    # channels_last memory format (CUDA only)
+amp: true              # mixed precision: FP16 on CUDA, BF16 on a CPU with native BF16 (amx_bf16/avx512_bf16)
+channels_last: true    # channels_last activations (CPU and CUDA; the model's weights too on CUDA)
 cache: auto            # decoded training/val images in RAM: auto = when they take <= 1/4 of available memory; ram; none
 conv_kernel: direct    # CPU training convs: direct (oneDNN; the same bits every run); row-depthwise (1xk depthwise weight
                        # gradient through the transposed problem); winograd (that, plus 3x3 stride-1 convs through
@@ -55,6 +55,13 @@ tal_topk: 10           # task-aligned assigner: candidates per object (one-to-on
 o2o_anneal: 0.0        # YOLOv10: the one-to-one top-k falls from tal_topk to 1 over this fraction of the epochs (0 = always 1; optimizer auto's short runs: 0.25)
 tal_alpha: 0.5         # classification score exponent in the alignment metric
 tal_beta: 6.0          # IoU exponent in the alignment metric
+
+# --- distillation (gnv2.train.distill; only with a teacher) ---
+teacher: null          # a gnv2 .pt (converted reference weights too) that teaches the classes it shares by name
+distill_cls: 1.0       # gain of the classification distillation (binary KL on the shared classes' scores)
+distill_dfl: 1.0       # gain of the localisation distillation (KL on the DFL bin distributions)
+distill_feat: 0.0      # gain of the neck-map imitation through 1x1 identity-initialised adapters (0 = off)
+temperature: 2.0       # softening of both head distributions (the DFL term is scaled by its square)
 
 # --- validation ---
 conf: 0.001            # score threshold for validation
