@@ -9,6 +9,7 @@ at the end, interleaved in one process (gnv2.export.bench.onnx_latency). Single 
 only rank 0 would prune, so ``prune`` itself is not meant for torchrun (its fine-tunes may be, run apart).
 """
 
+import inspect
 import json
 import shutil
 import time
@@ -39,6 +40,7 @@ def prune_model(model, ratio, importance=DEFAULT_IMPORTANCE, source="model", cou
     Returns the ratio reached. A module Torch-Pruning cannot trace is one ConfigError naming it."""
     if importance not in IMPORTANCES:
         raise ConfigError(f"--importance {importance!r}: choose from {', '.join(IMPORTANCES)}")
+    refuse_untraceable(model, source)
     start = count_gflops(model, count_size)
     example = torch.zeros(1, 3, count_size, count_size)
     shapes = output_shapes(model, example)
@@ -55,6 +57,22 @@ def prune_model(model, ratio, importance=DEFAULT_IMPORTANCE, source="model", cou
                           f"{', '.join(kept) or 'the head outputs'}); no group of channels is free to remove")
     model.yaml = dict(model.yaml, widths=changed_widths(model, unpruned_twin(model)))
     return reached / start
+
+
+# modules around which Torch-Pruning 1.6's group search (DependencyGraph.get_all_groups) did not finish in
+# 6-9 minutes on yolov8s-ghostnetv2-eca / -mhsa at 64 px: refused up front rather than left to hang
+UNTRACEABLE = {"ECA": "its 1-D convolution across the pooled channels", "MHSA": "its attention over flattened maps"}
+
+
+def refuse_untraceable(model, source):
+    """One ConfigError naming the first module (class, file:line) whose dependency graph does not resolve."""
+    for m in model.modules():
+        why = UNTRACEABLE.get(type(m).__name__)
+        if why:
+            cls = type(m)
+            where = f"{Path(inspect.getsourcefile(cls)).name}:{inspect.getsourcelines(cls)[1]}"
+            raise ConfigError(f"{source}: cannot prune {model.model_name}: {cls.__name__} ({where}): {why} makes "
+                              f"Torch-Pruning's group search run without end; prune a model without {cls.__name__}")
 
 
 def output_shapes(model, x):
