@@ -80,7 +80,7 @@ def test_outputs_agree_with_each_other_and_each_runs_own_files(base):
         summary = json.loads((own_dir / "metrics.json").read_text())  # what the trainer wrote at the end
         assert len(own) == 1 and rec["epochs_done"] == summary["epochs_done"] == 1
         assert rec["best_epoch"] == summary["best_epoch"] == int(best_row(own)["epoch"])
-        assert rec["curve"] == summary["curve"] == [float(r["mAP50"]) for r in own]
+        assert rec["curve"] == summary["curve"] == [float(r["metrics/mAP50(B)"]) for r in own]
         csv_row = next(r for r in files["csv"] if r["label"] == label)
         assert int(csv_row["params"]) == rec["params"] and cells[label][5].strip("*") == f"{rec['params'] / 1e6:.3f}"
         assert (own_dir / "weights" / "best.pt").is_file()

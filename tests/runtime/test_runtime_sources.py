@@ -176,8 +176,13 @@ def test_ctrl_c_mid_video_writes_what_it_has_and_exits_130(finder, tmp_path, cap
 
 
 def finished_lines(folder):
-    files = list(Path(folder).glob("*.jsonl"))
-    return files[0].read_text().count("\n") if files else 0
+    """Lines written so far; 0 while the file is missing or mid-write (the presser thread must never die,
+    else the endless stream below is never interrupted)."""
+    try:
+        files = list(Path(folder).glob("*.jsonl"))
+        return files[0].read_bytes().count(b"\n") if files else 0
+    except OSError:
+        return 0
 
 
 @needs_ffmpeg
@@ -187,10 +192,14 @@ def test_sigint_mid_stream_leaves_valid_results(finder, tmp_path, capsys):
 
     def press_ctrl_c_after_three_frames():
         deadline = time.monotonic() + 60
-        while not done.is_set() and time.monotonic() < deadline and finished_lines(out) < 3:
-            time.sleep(0.05)
-        if not done.is_set():
-            os.kill(os.getpid(), signal.SIGINT)
+        try:
+            while not done.is_set() and time.monotonic() < deadline and finished_lines(out) < 3:
+                time.sleep(0.05)
+        finally:  # whatever happened above, the stream is interrupted
+            if not done.is_set():
+                os.kill(os.getpid(), signal.SIGINT)
+            if not done.wait(60):  # Ctrl-C did not stop it: end the stream so the test fails, never hangs
+                camera.close()
 
     with MjpegCamera([None], interval=0.05) as camera:
         presser = threading.Thread(target=press_ctrl_c_after_three_frames)
