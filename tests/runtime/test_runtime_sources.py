@@ -201,6 +201,9 @@ def test_sigint_mid_stream_leaves_valid_results(finder, tmp_path, capsys):
             if not done.wait(60):  # Ctrl-C did not stop it: end the stream so the test fails, never hangs
                 camera.close()
 
+    # Python's own Ctrl-C handler, as a fresh `gnv2 predict` process has it: a native library an earlier test
+    # loaded into this shared pytest process can replace it (seen once in the whole suite, never alone)
+    previous = signal.signal(signal.SIGINT, signal.default_int_handler)
     with MjpegCamera([None], interval=0.05) as camera:
         presser = threading.Thread(target=press_ctrl_c_after_three_frames)
         presser.start()
@@ -209,6 +212,7 @@ def test_sigint_mid_stream_leaves_valid_results(finder, tmp_path, capsys):
         finally:
             done.set()
             presser.join()
+            signal.signal(signal.SIGINT, previous)
     assert code == 130, err
     records = jsonl(next(out.glob("*.jsonl")))
     assert len(records) >= 3 and [r["frame"] for r in records] == list(range(len(records)))
