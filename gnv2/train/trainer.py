@@ -262,7 +262,8 @@ class Trainer:
             images = images.contiguous(memory_format=torch.channels_last)
         with autocast(self.precision, self.device.type):  # FP16 on CUDA, BF16 on a native-BF16 CPU (amp: true)
             preds = self.model(images)
-        loss, parts = self.loss_fn(float_predictions(preds), batch["targets"].to(self.device))
+        preds = float_predictions(preds)  # the loss and the distiller both in FP32 (BF16 autocast on the CPU)
+        loss, parts = self.loss_fn(preds, batch["targets"].to(self.device))
         if self.distiller is not None:  # frozen teacher, held here and never inside the student
             loss = loss + self.distiller(images, preds)
         parts = ddp.all_reduce_mean(parts, self.dist).cpu()
