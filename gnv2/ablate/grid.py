@@ -2,7 +2,10 @@
 
 A file of several tables may carry a shared ``train:`` that each table's own ``train:`` refines, and a
 table entry may be the path of a one-table file (``tables: [table3.yaml, ...]``) so the paper grid does
-not repeat the per-table files. A row is a model name, or ``{model, label, overrides}``. Mistakes are
+not repeat the per-table files. A row is a model name, or ``{model, label, overrides, teacher, prune}``: ``teacher`` is a gnv2 .pt or the
+label of another row of the table (trained first, its weights teach this row: ``gnv2 train --teacher``);
+``prune`` (``{gflops, steps, epochs, importance}``, as ``gnv2 prune``) prunes the row's trained weights and
+fine-tunes them, distilled from the row's teacher or else from the unpruned weights. Mistakes are
 ConfigErrors naming the file, the table, the row and (where YAML knows it) the line.
 """
 
@@ -18,7 +21,8 @@ from gnv2.utils.yaml_io import LineDict, read_yaml
 
 PAPER_GRID = Path(__file__).resolve().parents[1] / "configs" / "ablation" / "paper.yaml"  # the paper's Tables 3-6
 TABLE_KEYS = ("name", "title", "baseline", "train", "rows")
-ROW_KEYS = ("model", "label", "overrides")
+ROW_KEYS = ("model", "label", "overrides", "teacher", "prune")
+PRUNE_KEYS = {"gflops": float, "steps": int, "epochs": int, "importance": str}  # gnv2 prune's options
 RESERVED_SETTINGS = ("model", "data", "out", "name", "exist_ok", "resume")  # the runner owns these
 _SAFE_NAME = re.compile(r"^[A-Za-z0-9][A-Za-z0-9_.-]*$")
 
@@ -29,6 +33,8 @@ class GridRow:
     label: str               # shown in the report; unique in its table
     overrides: dict = field(default_factory=dict)
     line: int = None         # line in the grid file, for messages
+    teacher: str = None      # another row's label, or an absolute .pt path
+    prune: dict = None       # gnv2 prune's options (gflops, steps, epochs, importance), or None
 
 
 @dataclass(frozen=True)
@@ -105,8 +111,70 @@ def _parse_row(raw, index, path, table):
     if not isinstance(label, str) or not label.strip():
         raise ConfigError(f"{where}: 'label' must be a non-empty string")
     overrides = check_settings(raw.get("overrides"), f"{where}: overrides")
+    if raw.get("teacher") is not None and "teacher" in overrides:
+        raise ConfigError(f"{where}: give the teacher once, as the row's 'teacher' (not also in overrides)")
     return GridRow(model=_grid_relative_yaml(model.strip(), Path(path).parent), label=label.strip(),
-                   overrides=overrides, line=getattr(raw, "line", None))
+                   overrides=overrides, line=getattr(raw, "line", None),
+                   teacher=_parse_teacher(raw.get("teacher"), where, Path(path).parent),
+                   prune=_parse_prune(raw.get("prune"), where))
+
+
+def _parse_teacher(teacher, where, base_dir):
+    """A .pt path (made absolute; it must exist) or a row label (checked once the table is read)."""
+    if teacher is None:
+        return None
+    if not isinstance(teacher, str) or not teacher.strip():
+        raise ConfigError(f"{where}: 'teacher' must be a row label or a gnv2 .pt path, got {teacher!r}")
+    teacher = teacher.strip()
+    if not teacher.endswith(".pt"):
+        return teacher
+    for candidate in (base_dir / teacher, Path(teacher)):
+        if candidate.is_file():
+            return str(candidate.resolve())
+    raise ConfigError(f"{where}: teacher {teacher}: file not found (relative to the grid file or the working folder)")
+
+
+def _parse_prune(prune, where):
+    """``{gflops: 0.6, steps: 2, epochs: 1, importance: l2}`` checked here, so a typo fails before any row trains."""
+    if prune is None:
+        return None
+    if not isinstance(prune, dict):
+        raise ConfigError(f"{where}: 'prune' must be a mapping such as {{gflops: 0.6}}, got {prune!r}")
+    unknown = [k for k in prune if k not in PRUNE_KEYS]
+    if unknown:
+        raise ConfigError(f"{where}: prune: unknown key {unknown[0]!r} (prune has {', '.join(PRUNE_KEYS)})")
+    out = {}
+    for key, kind in PRUNE_KEYS.items():
+        if key not in prune:
+            continue
+        value = prune[key]
+        if isinstance(value, bool) or not isinstance(value, (int, float) if kind is float else kind):
+            raise ConfigError(f"{where}: prune: {key} must be {'a number' if kind is float else kind.__name__}, "
+                              f"got {value!r}")
+        out[key] = kind(value)
+    if "gflops" not in out or not 0 < out["gflops"] < 1:
+        raise ConfigError(f"{where}: prune: gflops (a ratio of the model's GFLOPs between 0 and 1) is required")
+    if out.get("steps", 1) < 1 or out.get("epochs", 1) < 1:
+        raise ConfigError(f"{where}: prune: steps and epochs must be >= 1 (a grid row is scored after its fine-tune)")
+    return out
+
+
+def _check_teachers(rows, path, name):
+    """Every row-label teacher names another row of the table, and no chain of teachers closes on itself."""
+    labels = {r.label: r for r in rows}
+    for i, row in enumerate(rows, 1):
+        if row.teacher is None or row.teacher.endswith(".pt"):
+            continue
+        if row.teacher not in labels or row.teacher == row.label:
+            raise ConfigError(f"{_where(path, row, name, i)}: teacher {row.teacher!r} is not another row of the table "
+                              f"({', '.join(r.label for r in rows if r is not row)}) nor a .pt file")
+        seen, at = {row.label}, labels[row.teacher]
+        while at.teacher in labels:
+            if at.teacher in seen:
+                raise ConfigError(f"{_where(path, row, name, i)}: the teachers of {row.label!r} form a cycle "
+                                  f"through {at.teacher!r}")
+            seen.add(at.label)
+            at = labels[at.teacher]
 
 
 def _parse_table(raw, path, default_name, shared_train):
@@ -129,6 +197,7 @@ def _parse_table(raw, path, default_name, shared_train):
             raise ConfigError(f"{_where(path, row, name, i)}: label {row.label!r} is already used by row "
                               f"{seen[row.label]}; give one of them a 'label'")
         seen[row.label] = i
+    _check_teachers(rows, path, name)
     baseline = raw.get("baseline", rows[0].label)
     match = [r for r in rows if baseline in (r.label, r.model)]
     if not match:

@@ -16,7 +16,7 @@ from pathlib import Path
 
 from gnv2.ablate.report import collect
 from gnv2.ablate.runner import _one_line
-from gnv2.ablate.state import LATENCY_FILE, read_latency, read_row
+from gnv2.ablate.state import LATENCY_FILE, read_latency, read_row, row_weights
 from gnv2.export.bench import latency_formats, latency_setup, onnx_latency
 from gnv2.runtime.formats import FORMATS
 from gnv2.runtime.loader import load_model
@@ -25,13 +25,11 @@ from gnv2.utils.fileio import atomic_write_text, make_dirs
 
 
 def _trained_weights(folders, run_id):
-    """The best.pt of a done row, from the first folder that holds it finished."""
+    """The weights of a done row (best.pt, or a prune row's pruned.pt), from the first folder holding them."""
     for folder in folders:
-        state = read_row(Path(folder) / run_id)
-        if state.get("status") == "done" and state.get("run_dir"):
-            weights = Path(folder) / state["run_dir"] / "weights" / "best.pt"  # run_dir may be absolute
-            if weights.is_file():
-                return weights.resolve()
+        weights = row_weights(folder, read_row(Path(folder) / run_id))
+        if weights is not None:
+            return weights
     return None
 
 

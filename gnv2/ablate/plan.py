@@ -4,6 +4,10 @@ A run is one (model, train settings, seed). Rows of different tables that name t
 the same settings (the paper's baselines recur: yolov8s in Tables 3 and 6, gnv2 in 5 and 6) share one
 run, so the paper grid trains 16 models, not 20. A run's id is ``<table>-<label>-s<seed>`` of the first
 row that names it: stable across reruns and machines, and safe as a folder name.
+
+A run may need others: its teacher row's run of the same seed, and (a ``prune:`` row) the run of its
+unpruned model, shared with the row that trains it unpruned if the table has one, else a run of its own
+(``<id>-unpruned``) that no table shows. Runs come in an order that puts what a run needs first.
 """
 
 import json
@@ -25,11 +29,27 @@ class RunSpec:
     seed: int
     settings: dict                              # train settings (seed included), before train defaults
     members: list = field(default_factory=list)  # [(table, label)] rows whose numbers this run gives
+    teacher: object = None                      # the teacher's RunSpec, or a .pt path, or None
+    prune: dict = None                          # gnv2 prune's options: this run prunes ``parent``'s weights
+    parent: object = None                       # the unpruned run (a prune run only)
+
+    def needs(self) -> list:
+        """The runs that must be done before this one: its teacher row's and its unpruned parent's."""
+        return [r for r in (self.teacher, self.parent) if isinstance(r, RunSpec)]
+
+    def recipe(self) -> dict:
+        """Teacher and prune options, as row.json and the fingerprint record them ({} for a plain run)."""
+        out = {}
+        if self.teacher is not None:
+            out["teacher"] = self.teacher.run_id if isinstance(self.teacher, RunSpec) else str(self.teacher)
+        if self.prune is not None:
+            out.update(prune=dict(self.prune), parent=self.parent.run_id)
+        return out
 
     def describe(self) -> dict:
         """What row.json records of the run."""
         return {"run_id": self.run_id, "model": self.model, "label": self.label, "seed": self.seed,
-                "settings": self.settings, "members": [list(m) for m in self.members]}
+                "settings": self.settings, "members": [list(m) for m in self.members], **self.recipe()}
 
 
 def slug(text: str) -> str:
@@ -52,35 +72,74 @@ def _row_settings(table, row, cli_overrides, where):
     return {k: resolved[k] for k in settings}, resolved["seed"]
 
 
+def _dependency_order(rows):
+    """Row indices with each row after its teacher row and a prune row after the unpruned row it prunes."""
+    labels = {r.label: i for i, r in enumerate(rows)}
+    unpruned = {(r.model, json.dumps(r.overrides, sort_keys=True, default=str), r.teacher): i
+                for i, r in enumerate(rows) if r.prune is None}
+    order, placed = [], set()
+
+    def place(i):
+        if i in placed:
+            return
+        placed.add(i)
+        row = rows[i]
+        if row.teacher in labels:
+            place(labels[row.teacher])
+        twin = unpruned.get((row.model, json.dumps(row.overrides, sort_keys=True, default=str), row.teacher))
+        if row.prune is not None and twin is not None:
+            place(twin)
+        order.append(i)
+
+    for i in range(len(rows)):
+        place(i)
+    return order
+
+
 def expand(grid, seeds=1, cli_overrides=None):
-    """(runs in grid order, layout) where layout is [(table, [(row, [run_id per seed])])]."""
+    """(runs, needed ones first, layout) where layout is [(table, [(row, [run_id per seed])])]."""
     if int(seeds) < 1:
         raise UserError(f"--seeds must be >= 1, got {seeds}")
     cli_overrides = dict(cli_overrides or {})
     runs, by_key, layout = [], {}, []
+
+    def get_run(key_parts, make, where):
+        key = json.dumps(key_parts, sort_keys=True, default=str)
+        if key not in by_key:
+            run = make()
+            clash = next((r for r in runs if r.run_id == run.run_id), None)
+            if clash is not None:
+                raise ConfigError(f"{where}: row id {run.run_id!r} is also the id of row "
+                                  f"{clash.label!r}; make the labels differ in letters or digits")
+            by_key[key] = run
+            runs.append(run)
+        return by_key[key]
+
     for table in grid.tables:
-        table_rows = []
-        for index, row in enumerate(table.rows, 1):
-            where = f"{table.source}, table {table.name!r}, row {index}" + (f", line {row.line}" if row.line else "")
+        ids_of = {}
+        for index in _dependency_order(table.rows):
+            row = table.rows[index]
+            where = f"{table.source}, table {table.name!r}, row {index + 1}" + (f", line {row.line}" if row.line else "")
             base, base_seed = _row_settings(table, row, cli_overrides, where)
-            ids = []
+            ids_of[row.label] = []
             for k in range(int(seeds)):
                 settings = dict(base, seed=base_seed + k)
-                key = (row.model, json.dumps(settings, sort_keys=True, default=str))
-                run = by_key.get(key)
-                if run is None:
-                    run = RunSpec(run_id(table.name, row.label, settings["seed"]), row.model, row.label,
-                                  settings["seed"], settings)
-                    clash = next((r for r in runs if r.run_id == run.run_id), None)
-                    if clash is not None:
-                        raise ConfigError(f"{where}: row id {run.run_id!r} is also the id of row "
-                                          f"{clash.label!r}; make the labels differ in letters or digits")
-                    by_key[key] = run
-                    runs.append(run)
+                teacher = row.teacher
+                if teacher is not None and not teacher.endswith(".pt"):
+                    teacher = next(r for r in runs if r.run_id == ids_of[teacher][k])
+                teacher_key = teacher.run_id if isinstance(teacher, RunSpec) else teacher
+                rid = run_id(table.name, row.label, settings["seed"])
+                parent = None
+                if row.prune is not None:
+                    parent = get_run([row.model, settings, teacher_key, None], lambda: RunSpec(
+                        f"{rid}-unpruned", row.model, f"{row.label} (unpruned)", settings["seed"], settings,
+                        teacher=teacher), where)
+                run = get_run([row.model, settings, teacher_key, row.prune], lambda: RunSpec(
+                    rid, row.model, row.label, settings["seed"], settings, teacher=teacher, prune=row.prune,
+                    parent=parent), where)
                 run.members.append((table.name, row.label))
-                ids.append(run.run_id)
-            table_rows.append((row, ids))
-        layout.append((table, table_rows))
+                ids_of[row.label].append(run.run_id)
+        layout.append((table, [(row, ids_of[row.label]) for row in table.rows]))
     return runs, layout
 
 
@@ -89,7 +148,9 @@ def layout_json(layout, seeds, nc, names) -> dict:
     return {
         "seeds": int(seeds), "nc": nc, "names": list(names),
         "tables": [{"name": t.name, "title": t.title, "baseline": t.baseline, "train": t.train,
-                    "rows": [{"label": r.label, "model": r.model, "runs": ids} for r, ids in rows]}
+                    "rows": [{"label": r.label, "model": r.model, "runs": ids,
+                              **({"teacher": r.teacher} if r.teacher else {}),
+                              **({"prune": r.prune} if r.prune else {})} for r, ids in rows]}
                    for t, rows in layout],
     }
 

@@ -27,7 +27,7 @@ from gnv2.utils.fileio import atomic_write_text, make_dirs
 STATUS_RANK = {"done": 5, "failed": 4, "running": 3, "interrupted": 2, "profiled": 1}
 CSV_FIELDS = ["table", "label", "model", "seed", "run_id", "status", "baseline", "params", "gflops", "size_mb",
               "mAP50", "mAP50-95", "precision", "recall", "best_epoch", "epochs_done", "epochs", "imgsz", "nc",
-              "train_seconds", *LATENCY_KEYS, "error"]
+              "train_seconds", "teacher", "prune_gflops", *LATENCY_KEYS, "error"]
 
 
 # ------------------------------------------------------------------------------------------ collect
@@ -120,6 +120,7 @@ def records(layout, states, latency=None) -> list:
                     "best_epoch": met.get("best_epoch"), "epochs_done": met.get("epochs_done"),
                     "epochs": settings.get("epochs"), "imgsz": prof.get("imgsz", settings.get("imgsz")),
                     "nc": prof.get("nc", st.get("nc")), "train_seconds": st.get("train_seconds"),
+                    "teacher": row.get("teacher"), "prune_gflops": (row.get("prune") or {}).get("gflops"),
                     "error": st.get("error"), "curve": met.get("curve") or [],
                     **latency_values(timed.get(run_id) if st.get("status") in ("done", "profiled") else None),
                 })

@@ -3,8 +3,10 @@
 The training call is a parameter (``train_fn(model, data, run_dir, resume=None, **settings) -> run_dir``)
 so the runner can be exercised with any trainer; the default is ``gnv2.train.train``.
 
-Per row:  lock -> done already? skip -> finished run folder? adopt -> last.pt? resume -> else fresh
-          -> profile -> train -> metrics from the run's own metrics.json -> row.json -> unlock.
+Per row:  the runs it needs (teacher, unpruned parent) settled first -> lock -> done already? skip
+          -> finished run folder? adopt -> last.pt? resume -> else fresh -> profile -> train (or, a prune
+          row, ``gnv2 prune`` of the parent's weights into <row>/prune) -> metrics from the run's own
+          metrics.json -> row.json -> unlock.
 A row that raises is recorded as failed (message in row.json, traceback in error.txt) and the grid
 goes on; Ctrl-C marks the row interrupted and stops. Rows another process holds are retried at the
 end until they are settled, so the last process to finish writes a complete report.
@@ -19,8 +21,10 @@ from pathlib import Path
 from tqdm import tqdm
 
 from gnv2.ablate.lock import HOST, RowLock, read_holder
+from gnv2.ablate.plan import RunSpec
 from gnv2.ablate.profiles import ProfileCache
-from gnv2.ablate.state import GRID_FILE, TRAIN_DIR, fingerprint, log_attempt, read_row, read_run_metrics, write_row
+from gnv2.ablate.state import (GRID_FILE, TRAIN_DIR, fingerprint, log_attempt, read_row, read_run_metrics, row_weights,
+                               write_row)
 from gnv2.train.config import resolve_config
 from gnv2.utils.errors import ConfigError
 from gnv2.utils.fileio import atomic_write_text
@@ -120,6 +124,9 @@ class GridRunner:
 
     def train_row(self, spec, quiet=False) -> str:
         row_dir = self.out / spec.run_id
+        waiting = self._settle_needs(spec)
+        if waiting:
+            return waiting
         lock = self.lock_for(spec.run_id)
         if not lock.acquire():
             if not quiet:
@@ -131,9 +138,40 @@ class GridRunner:
         finally:
             lock.release()
 
+    def _settle_needs(self, spec):
+        """Train (or wait for) the runs ``spec`` needs: None once all are done, else this row's outcome
+        ("busy" while another process holds one; "failed", recorded, when one failed)."""
+        for need in spec.needs():
+            if self.train_row(need, quiet=True) == "busy":
+                return "busy"
+            state = read_row(self.out / need.run_id)
+            if state.get("status") != "done":
+                row_dir = self.out / spec.run_id
+                mine = read_row(row_dir)
+                mine.update(spec.describe(), nc=self.nc, status="failed",
+                            error=f"needs run {need.run_id}, which is {state.get('status', 'pending')}: "
+                                  f"{state.get('error') or 'see its row.json'}")
+                write_row(row_dir, mine)
+                self.log(f"  failed: {mine['error']}")
+                return "failed"
+        return None
+
+    def _needed_weights(self, need) -> str:
+        """The weights a done run stands for (its best.pt, or a prune run's pruned.pt), as an absolute path."""
+        weights = row_weights(self.out, read_row(self.out / need.run_id))
+        if weights is None:
+            raise RuntimeError(f"run {need.run_id} is done but its weights are gone; delete {self.out / need.run_id}")
+        return str(weights)
+
+    def _teacher_weights(self, spec):
+        """The teacher's weights path: the teacher row's weights, or the .pt the grid named (None: no teacher)."""
+        if isinstance(spec.teacher, RunSpec):
+            return self._needed_weights(spec.teacher)
+        return None if spec.teacher is None else str(spec.teacher)
+
     def _train_locked(self, spec, row_dir) -> str:
         state = read_row(row_dir)
-        fp = fingerprint(spec.model, self.data, spec.settings)
+        fp = fingerprint(spec.model, self.data, spec.settings, spec.recipe())
         run_dir = row_dir / TRAIN_DIR
         if state.get("status") == "done" and state.get("fingerprint") == fp:
             self.log("  finished earlier: skipped")
@@ -150,7 +188,10 @@ class GridRunner:
         write_row(row_dir, state)
         try:
             state["profile"] = self.profiles.get(spec.model, self.nc, self._imgsz(spec))
-            run_dir = self._train_or_adopt(spec, row_dir, run_dir, state)
+            if spec.prune is not None:
+                run_dir = self._prune_or_adopt(spec, row_dir, state)
+            else:
+                run_dir = self._train_or_adopt(spec, row_dir, run_dir, state)
             metrics = read_run_metrics(run_dir)
             if not metrics:
                 raise RuntimeError(f"{run_dir / 'metrics.json'} is missing or unreadable: the training did not finish")
@@ -191,10 +232,39 @@ class GridRunner:
         state["trainings"] = int(state.get("trainings", 0)) + 1
         write_row(row_dir, state)
         log_attempt(row_dir, f"train {'resume ' + str(resume) if resume else 'fresh'}")
+        settings = dict(spec.settings)
+        if spec.teacher is not None:
+            settings["teacher"] = self._teacher_weights(spec)
         t0 = time.time()
-        run_dir = Path(self.train_fn(spec.model, self.data, run_dir, resume=resume, **spec.settings))
+        run_dir = Path(self.train_fn(spec.model, self.data, run_dir, resume=resume, **settings))
         state["train_seconds"] = float(state.get("train_seconds", 0.0)) + time.time() - t0
         return run_dir
+
+    def _prune_or_adopt(self, spec, row_dir, state) -> Path:
+        """``gnv2 prune`` of the parent's weights into <row>/prune (a finished one adopted, a partial one redone);
+        the row then stands for prune/pruned.pt: its profile, and the last fine-tune's run folder for metrics."""
+        from gnv2.models.io import load_weights
+        from gnv2.models.profile import profile_model
+        from gnv2.prune import prune
+
+        folder = row_dir / "prune"
+        if not (folder / "prune.json").is_file():
+            if folder.exists():
+                shutil.rmtree(folder)  # a prune killed mid-way: its steps are redone from the parent
+            teacher = self._teacher_weights(spec)
+            options = dict(spec.prune)
+            train_settings = {k: v for k, v in spec.settings.items() if k not in ("epochs", "teacher")}
+            log_attempt(row_dir, f"prune {self._needed_weights(spec.parent)}")
+            t0 = time.time()
+            prune(self._needed_weights(spec.parent), self.data, teacher=teacher or "parent", out=str(row_dir),
+                  name="prune", latency=False, log=lambda text: self.log(f"  {text}"), **options, **train_settings)
+            state["train_seconds"] = float(state.get("train_seconds", 0.0)) + time.time() - t0
+        record = json.loads((folder / "prune.json").read_text())
+        model, _ = load_weights(folder / "pruned.pt")
+        full = profile_model(spec.model, nc=self.nc, imgsz=self._imgsz(spec), model=model)
+        state["profile"] = {"nc": full["nc"], "imgsz": full["imgsz"], **{k: full[k] for k in ("params", "gflops", "size_mb")}}
+        state["weights"] = str((folder / "pruned.pt").relative_to(self.out))
+        return Path(record["steps"][-1]["run"])
 
     # ------------------------------------------------------------------------------ helpers
     @staticmethod

@@ -21,9 +21,20 @@ TRAIN_DIR = "train"
 NEUTRAL_SETTINGS = ("device", "workers", "cache_dir", "plots")
 
 
-def fingerprint(model, data, settings) -> dict:
+def fingerprint(model, data, settings, recipe=None) -> dict:
+    """What makes two trainings the same experiment; ``recipe`` (teacher, prune) only where a row has one."""
     kept = {k: v for k, v in sorted(settings.items()) if k not in NEUTRAL_SETTINGS}
-    return {"model": str(model), "data": None if data is None else str(Path(data).resolve()), "settings": kept}
+    out = {"model": str(model), "data": None if data is None else str(Path(data).resolve()), "settings": kept}
+    return dict(out, **recipe) if recipe else out
+
+
+def row_weights(folder, state):
+    """The weights a done row stands for, absolute: its ``weights`` (a prune row's pruned.pt) or its run's
+    best.pt, both relative to the grid folder ``folder`` unless absolute; None when not done or gone."""
+    if state.get("status") != "done" or not (state.get("weights") or state.get("run_dir")):
+        return None
+    weights = Path(folder) / (state.get("weights") or Path(state["run_dir"]) / "weights" / "best.pt")
+    return weights.resolve() if weights.is_file() else None
 
 
 def read_row(row_dir: Path) -> dict:
