@@ -27,6 +27,7 @@ def add_arguments(p):
 
 def run(args):
     import json
+    import os
 
     from gnv2.prune import prune
 
@@ -35,6 +36,8 @@ def run(args):
     folder = prune(args.weights, args.data, gflops=args.gflops, steps=args.steps, epochs=args.epochs,
                    importance=args.importance, teacher=teacher, out=args.out, name=args.name, latency=args.latency,
                    **overrides)
+    if int(os.environ.get("RANK", 0)) != 0:  # under torchrun rank 0 reports
+        return 0
     record = json.loads((folder / "prune.json").read_text())
     before, after = record["before"], record["after"]
     print(f"pruned: {after['gflops']} GFLOPs ({after['gflops'] / before['gflops']:.2f}x), {after['params']:,} params "

@@ -5,8 +5,9 @@
 Each fine-tune is an ordinary ``gnv2 train`` run of the step's ``.pt`` (so its optimizer and EMA are built
 anew for the pruned widths), distilled from the unpruned parent unless ``teacher`` says otherwise. The
 GFLOPs inside the loop are counted, never timed; the latency of the parent and the result is measured once
-at the end, interleaved in one process (gnv2.export.bench.onnx_latency). Single process: under torchrun
-only rank 0 would prune, so ``prune`` itself is not meant for torchrun (its fine-tunes may be, run apart).
+at the end, interleaved in one process (gnv2.export.bench.onnx_latency). Under torchrun rank 0 alone picks
+the folder, prunes and writes each step's .pt (the others wait at a barrier), every rank fine-tunes it as one
+DDP ``gnv2 train``, and rank 0 alone writes prune.json and times the result.
 """
 
 import inspect
@@ -113,34 +114,70 @@ def prune(weights, data=None, gflops=0.6, steps=2, epochs=1, importance=DEFAULT_
     if int(epochs) > 0 and teacher_path and not Path(teacher_path).is_file():
         raise ConfigError(f"--teacher {teacher_path}: file not found (a gnv2 .pt, 'parent' or 'none')")
     imgsz = (ckpt.get("config") or {}).get("imgsz") or 640
-    folder = next_run_dir(out, name)
-    folder.mkdir(parents=True)
+    ranks = Ranks()
+    folder = Path(ranks.from_main(lambda: str(next_run_dir(out, name))))
+    if ranks.is_main:
+        folder.mkdir(parents=True)
     before = dict(params=count_params(model), gflops=round(count_gflops(model, 640), 3))
     record = dict(weights=str(parent_path), target_gflops_ratio=float(gflops), importance=importance,
-                  teacher=teacher_path, before=before, steps=[])
+                  teacher=teacher_path, before=before, steps=[], world_size=ranks.info.world_size)
     current = parent_path
     for k in range(1, int(steps) + 1):
         t0 = time.time()
-        step_ratio = float(gflops) ** (k / int(steps)) / float(gflops) ** ((k - 1) / int(steps))
-        reached = prune_model(model, step_ratio, importance, source=str(current))
-        step_pt = save_weights(model, folder / f"step{k}.pt", half=False, extra={"config": {"imgsz": imgsz}})
-        entry = dict(step=k, gflops=round(count_gflops(model, 640), 3), ratio_of_step=round(reached, 4),
+        step_pt = folder / f"step{k}.pt"
+        if ranks.is_main:  # rank 0 prunes; the others wait for its file
+            step_ratio = float(gflops) ** (k / int(steps)) / float(gflops) ** ((k - 1) / int(steps))
+            reached = prune_model(model, step_ratio, importance, source=str(current))
+            save_weights(model, step_pt, half=False, extra={"config": {"imgsz": imgsz}})
+        ranks.from_main(lambda: None)  # a barrier: step{k}.pt is written
+        if not ranks.is_main:
+            model, _ = load_weights(step_pt)
+            reached = None
+        entry = dict(step=k, gflops=round(count_gflops(model, 640), 3), ratio_of_step=reached and round(reached, 4),
                      prune_s=round(time.time() - t0, 1))
-        log(f"prune step {k}/{steps}: {entry['gflops']} GFLOPs ({entry['gflops'] / before['gflops']:.2f}x the parent)")
+        if ranks.is_main:
+            log(f"prune step {k}/{steps}: {entry['gflops']} GFLOPs ({entry['gflops'] / before['gflops']:.2f}x the parent)")
         current = step_pt
-        if int(epochs) > 0:
+        if int(epochs) > 0:  # under torchrun the trainer joins the group opened here, and leaves it open
             current = fine_tune(step_pt, data, epochs, teacher_path, folder, k, imgsz, train_overrides)
             model, _ = load_weights(current)
             entry["fine_tune_s"] = round(time.time() - t0 - entry["prune_s"], 1)
             entry["run"] = str(Path(current).parent.parent)
         record["steps"].append(entry)
+    if not ranks.is_main:
+        ranks.release()
+        return folder
     final = folder / "pruned.pt"
     shutil.copyfile(current, final)
     record["after"] = dict(params=count_params(model), gflops=round(count_gflops(model, 640), 3))
     if latency:
         record["latency"] = measure(parent_path, final, imgsz)
     atomic_write_text(folder / "prune.json", json.dumps(record, indent=2) + "\n")
+    ranks.release()
     return folder
+
+
+class Ranks:
+    """torchrun's ranks as ``prune`` needs them: rank 0's answer for all, over one process group opened at the
+    first call and closed by ``release`` at the end (the fine-tunes' trainers use it as they find it).
+    A single process: every call is a no-op."""
+
+    def __init__(self):
+        from gnv2.train import ddp
+
+        self.ddp, self.info = ddp, ddp.env_info()
+        self.is_main = self.info.is_main
+
+    def from_main(self, make):
+        """``make()`` on rank 0, its result on every rank (the call is also a barrier)."""
+        if not self.info.enabled:
+            return make()
+        self.ddp.init_distributed(self.info, torch.device("cpu"))
+        return self.ddp.broadcast_object(make() if self.is_main else None, self.info)
+
+    def release(self):
+        if self.info.enabled:
+            self.ddp.cleanup()
 
 
 def fine_tune(step_pt, data, epochs, teacher_path, folder, k, imgsz, overrides):

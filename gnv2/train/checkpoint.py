@@ -113,7 +113,7 @@ def is_resumable(ckpt: dict) -> bool:
 def strip_checkpoint(path) -> Path:
     """Turn a finished run's checkpoint into a deployable weights file: EMA in fp16, no training state."""
     ckpt = read_checkpoint(path)
-    for key in ("train_model", "optimizer", "scheduler", "rng", "ema_updates"):
+    for key in ("train_model", "optimizer", "scheduler", "rng", "ema_updates", "distill"):
         ckpt.pop(key, None)
     ckpt["model"] = {k: v.half() if v.dtype.is_floating_point else v for k, v in ckpt["model"].items()}
     ckpt["finished"] = True

@@ -52,9 +52,13 @@ def select_device(requested, info: DistInfo) -> torch.device:
     return device
 
 
-def init_distributed(info: DistInfo, device: torch.device):
+def init_distributed(info: DistInfo, device: torch.device) -> bool:
+    """Join torchrun's process group; True when this call opened it (its opener closes it: a caller such as
+    ``gnv2 prune`` that opened it before training keeps it across its fine-tunes; re-opening one hangs)."""
     if info.enabled and not dist.is_initialized():
         dist.init_process_group(backend="nccl" if device.type == "cuda" else "gloo")
+        return True
+    return False
 
 
 def cleanup():

@@ -204,6 +204,19 @@ class Distiller:
             self.adapter_opt.step()
         self.adapter_opt.zero_grad(set_to_none=True)
 
+    def state(self):
+        """The feature adapters and their Adam (what a resumed run needs to continue them), or None."""
+        if self.adapters is None:
+            return None
+        return {"adapters": self.adapters.state_dict(), "adapter_opt": self.adapter_opt.state_dict()}
+
+    def load(self, state):
+        """Continue from ``state()`` of a killed run (nothing to do without feature imitation)."""
+        if self.adapters is None or not state:
+            return
+        self.adapters.load_state_dict(state["adapters"])
+        self.adapter_opt.load_state_dict(state["adapter_opt"])
+
     def end_epoch(self, epoch, run_dir=None):
         """Print (and append to RUN/distill.csv) the epoch's teacher seconds and mean distillation terms."""
         mean = (self.sums / max(self.count, 1)).tolist()

@@ -77,10 +77,11 @@ class Trainer:
         self.cuda = self.device.type == "cuda"
         self._stepped = False  # an optimizer step happened since the last save check
         self.final_best = None  # (metrics, records) when the last epoch was also the best
+        self.opened_group = False  # this trainer opened torchrun's process group (and so closes it)
 
     # ------------------------------------------------------------------ setup
     def before_train(self):
-        ddp.init_distributed(self.dist, self.device)
+        self.opened_group = ddp.init_distributed(self.dist, self.device)
         init_seeds(self.cfg["seed"] + self.dist.rank, self.cfg["deterministic"])
         data = load_data_config(self._path("data"))
         if not data.get("val"):
@@ -196,6 +197,8 @@ class Trainer:
         self.partial = ck.get("partial")
         self.early_stop.load(ck.get("early_stop"), ck["epoch"])
         self.deploy_conf = ck.get("conf")
+        if self.distiller is not None:
+            self.distiller.load(ck.get("distill"))  # the feature adapters continue where they were
         ckpt_io.restore_rng_state(ck["rng"])
         self.run.truncate(self.start_epoch)
         if self.run.enabled:  # temp files of a write the kill interrupted (never under a final name)
@@ -212,7 +215,8 @@ class Trainer:
                     break
             self.after_train()
         finally:
-            ddp.cleanup()
+            if self.opened_group:
+                ddp.cleanup()
         return self.run.dir
 
     def _set_epoch(self, epoch, skip_batches=0):
@@ -345,7 +349,8 @@ class Trainer:
                                       scheduler=self.scheduler, ema_updates=self.ema.updates, epoch=epoch,
                                       iteration=iteration, best_fitness=self.best_fitness, config=self._record(),
                                       metrics=metrics)
-        ck.update(opt_steps=self.opt_steps, partial=partial, early_stop=self.early_stop.state(), conf=self.deploy_conf)
+        ck.update(opt_steps=self.opt_steps, partial=partial, early_stop=self.early_stop.state(), conf=self.deploy_conf,
+                  distill=self.distiller.state() if self.distiller is not None else None)
         ckpt_io.save_checkpoint(ck, self.run.last)
         return ck
 

@@ -81,3 +81,26 @@ def test_bad_prune_arguments_are_one_line(parent, tmp_path, capsys):
     assert main(["prune", "--weights", str(parent), "--out", str(tmp_path)]) == 2  # fine-tune needs --data
     err = capsys.readouterr().err.strip().splitlines()
     assert len(err) == 2 and "--gflops 1.5" in err[0] and "--data is required" in err[1]
+
+
+@pytest.mark.slow
+def test_prune_under_torchrun_prunes_on_rank_0_and_fine_tunes_on_both(parent, tmp_path):
+    """Two CPU ranks (gloo): one folder, rank 0's steps, each fine-tune one DDP run, one report line."""
+    import os
+    import subprocess
+    import sys
+
+    data = generate(tmp_path / "data", n=8, imgsz=64, seed=1, workers=1)
+    cmd = [sys.executable, "-m", "torch.distributed.run", "--standalone", "--nproc_per_node", "2", "-m", "gnv2",
+           "prune", "--weights", str(parent), "--data", str(data), "--gflops", "0.7", "--steps", "2", "--epochs", "1",
+           "--batch", "4", "--workers", "0", "--device", "cpu", "--no-latency", "--out", str(tmp_path / "runs"),
+           "--name", "ddp"]
+    proc = subprocess.run(cmd, capture_output=True, text=True, timeout=600, env=dict(os.environ, OMP_NUM_THREADS="1"))
+    assert proc.returncode == 0, proc.stdout[-2000:] + proc.stderr[-3000:]
+    assert sorted(p.name for p in (tmp_path / "runs").iterdir()) == ["ddp"]  # both ranks wrote into rank 0's folder
+    record = json.loads((tmp_path / "runs" / "ddp" / "prune.json").read_text())
+    assert record["world_size"] == 2 and [s["step"] for s in record["steps"]] == [1, 2]
+    for step in record["steps"]:
+        assert json.loads((tmp_path / "runs" / "ddp" / f"finetune{step['step']}" / "metrics.json").read_text())["epochs_done"] == 1
+    assert record["after"]["gflops"] <= 0.7 * record["before"]["gflops"] + 1e-9
+    assert proc.stdout.count("pruned: ") == 1 and proc.stdout.count("prune step 2/2") == 1

@@ -152,3 +152,31 @@ def test_distillation_under_torchrun_two_cpu_ranks(barn, tmp_path):
     assert proc.returncode == 0, proc.stdout[-2000:] + proc.stderr[-3000:]
     rows = (tmp_path / "ddp" / "distill.csv").read_text().splitlines()
     assert len(rows) == 2 and float(rows[1].split(",")[1]) > 0
+
+
+def test_feature_adapters_and_their_optimizer_continue_on_resume(tmp_path):
+    """A killed run's last.pt carries the adapters and their Adam (the trainer saves ``Distiller.state()``);
+    a fresh Distiller that loads it holds the same tensors and steps; best.pt / a stripped file carries none."""
+    from gnv2.train.checkpoint import build_checkpoint, save_checkpoint, strip_checkpoint
+    from gnv2.train.distill import Distiller
+    from gnv2.utils.defaults import load_defaults
+
+    torch.manual_seed(0)
+    hyp = dict(load_defaults(), distill_feat=0.5)
+    teacher = build_model("yolov8s", names=list(NAMES)).eval()
+    student = build_model("yolov8n", names=list(NAMES))
+    first = Distiller(teacher, student, student.names, hyp)
+    x = torch.rand(2, 3, 64, 64)
+    student.train()
+    first(x, student(x)).backward()
+    first.step()
+    state = first.state()
+    moved = [a.weight.detach().clone() for a in first.adapters]
+    second = Distiller(teacher, student, student.names, hyp)
+    assert not all(torch.equal(a.weight, m) for a, m in zip(second.adapters, moved))  # identity start: differs
+    second.load(state)
+    assert all(torch.equal(a.weight, m) for a, m in zip(second.adapters, moved))
+    assert second.adapter_opt.state_dict()["state"][0]["step"] == first.adapter_opt.state_dict()["state"][0]["step"] == 1
+    path = save_checkpoint(dict(build_checkpoint(student, model=student, config={}), distill=state), tmp_path / "last.pt")
+    assert "distill" in read_checkpoint(path) and "distill" not in read_checkpoint(strip_checkpoint(path))
+    assert Distiller(teacher, student, student.names, dict(hyp, distill_feat=0.0)).state() is None
