@@ -8,11 +8,14 @@ On a `gnv2 data synth` barn set (people and cows), per seed:
     yolov8s-p   the teacher pruned to <= --gflops of its GFLOPs (gnv2 prune), each step fine-tuned from it
     gnv2-p      gnv2 (alone) pruned the same way, its fine-tunes distilled from the teacher
 
-Columns: params, GFLOPs (640), ONNX Runtime latency at --imgsz on this CPU (all rows timed round-robin in one
-process after every run: gnv2.export.bench.onnx_latency), best mAP50 / mAP50-95 (gnv2's COCO-exact AP on the
-val split, from each run's metrics.json), wall seconds of each step; mean +- std over the seeds.
+Columns: params, GFLOPs (640), latency at --imgsz on this CPU in ONNX Runtime FP32 and (with the openvino
+extra) OpenVINO at the precision its deploy card picks for this CPU (BF16 with AMX/AVX-512-BF16), all rows
+timed round-robin in one process after every run (the report's timer, gnv2.export.bench.onnx_latency), the
+best of the two named per row; mAP50 / mAP50-95 of each row's final weights on the val split scored by
+pycocotools (COCOeval on the predictions ``gnv2 val --save-json`` writes); wall seconds of each step (a pruned
+row: pruning and its fine-tunes); mean +- std over the seeds.
 
-    python benchmarks/compress.py --quick          # 1 seed-budget small enough for 2 cores (see --help)
+    python benchmarks/compress.py --quick          # 3 seeds on a budget that fits 60 min on 2 cores
     python benchmarks/compress.py --seeds 0 1 2 --epochs 30 --teacher-epochs 60 --imgsz 320
 
 Nothing here is a pass/fail test; the issue's targets are printed beside the table for the reader to judge.
@@ -20,6 +23,7 @@ Nothing here is a pass/fail test; the issue's targets are printed beside the tab
 
 import argparse
 import json
+import shutil
 import statistics
 import time
 from pathlib import Path
@@ -27,32 +31,74 @@ from pathlib import Path
 from finetune_vs_scratch import gnv2  # one subprocess runner (benchmarks/ is on sys.path)
 
 
+def once(out, name, weights, work):
+    """``work()`` unless an earlier run of this benchmark finished that step (a rerun continues, it does not
+    retrain); (weights, wall seconds of the step when it ran)."""
+    done = Path(out) / f"{name}.done.json"
+    if done.is_file() and Path(weights).is_file():
+        return Path(weights), json.loads(done.read_text())["wall_s"]
+    t0 = time.time()
+    work()
+    done.write_text(json.dumps({"wall_s": time.time() - t0}))
+    return Path(weights), time.time() - t0
+
+
 def train(model, data, a, out, name, epochs, seed, teacher=None):
     args = ["train", "--model", model, "--data", data, "--epochs", epochs, "--imgsz", a.imgsz, "--batch", a.batch,
             "--workers", a.workers, "--seed", seed, "--out", out, "--name", name, "--exist-ok", "--no-plots"]
     if teacher:
         args += ["--teacher", teacher]
-    t0 = time.time()
-    gnv2(*args, log=Path(out) / f"{name}.log")
-    return Path(out) / name / "weights" / "best.pt", time.time() - t0
+    return once(out, name, Path(out) / name / "weights" / "best.pt", lambda: gnv2(*args, log=Path(out) / f"{name}.log"))
 
 
 def prune(weights, data, a, out, name, teacher):
-    t0 = time.time()
-    gnv2("prune", "--weights", weights, "--data", data, "--gflops", a.gflops, "--steps", a.prune_steps,
-         "--epochs", a.epochs // 2 or 1, "--teacher", teacher, "--imgsz", a.imgsz, "--batch", a.batch,
-         "--workers", a.workers, "--no-latency", "--out", out, "--name", name, log=Path(out) / f"{name}.log")
-    return Path(out) / name / "pruned.pt", time.time() - t0
+    def work():
+        if (Path(out) / name).exists():
+            shutil.rmtree(Path(out) / name)  # a prune killed mid-way is redone (prune would pick name2)
+        gnv2("prune", "--weights", weights, "--data", data, "--gflops", a.gflops, "--steps", a.prune_steps,
+             "--epochs", a.epochs // 2 or 1, "--teacher", teacher, "--imgsz", a.imgsz, "--batch", a.batch,
+             "--workers", a.workers, "--no-latency", "--out", out, "--name", name, log=Path(out) / f"{name}.log")
+
+    return once(out, name, Path(out) / name / "pruned.pt", work)
 
 
-def best_map(weights):
-    """(mAP50, mAP50-95) of the run that wrote ``weights`` (its metrics.json; a prune: the last fine-tune's)."""
-    run = Path(weights).parent.parent
-    if Path(weights).name == "pruned.pt":
-        record = json.loads((Path(weights).parent / "prune.json").read_text())
-        run = Path(record["steps"][-1]["run"])
-    best = json.loads((run / "metrics.json").read_text())  # best.pt's metrics at the top level
-    return float(best["mAP50"]), float(best["mAP50-95"])
+def coco_map(weights, data, folder):
+    """(mAP50, mAP50-95) of ``weights`` on the val split, scored by pycocotools' COCOeval."""
+    import contextlib
+    import io
+
+    from pycocotools.coco import COCO
+    from pycocotools.cocoeval import COCOeval
+
+    from gnv2.eval.validate import validate_weights
+
+    validate_weights(weights, data, out=folder, save_json=True, progress=False)
+    with contextlib.redirect_stdout(io.StringIO()):
+        gt = COCO(str(Path(folder) / "ground_truth.json"))
+        preds = json.loads((Path(folder) / "predictions.json").read_text())
+        if not preds:
+            return 0.0, 0.0
+        ev = COCOeval(gt, gt.loadRes(preds), "bbox")
+        ev.evaluate()
+        ev.accumulate()
+        ev.summarize()
+    return max(float(ev.stats[1]), 0.0), max(float(ev.stats[0]), 0.0)
+
+
+def latencies(targets):
+    """{key: (best ms, its format)}: ONNX Runtime FP32 and, where installed, OpenVINO at the card's precision."""
+    import importlib.util
+
+    from gnv2.export.bench import onnx_latency
+
+    formats = ("onnx", "openvino") if importlib.util.find_spec("openvino") else ("onnx",)
+    timed = onnx_latency(targets, formats=formats, runs=30)
+    out = {}
+    for key, row in timed.items():
+        ok = {f: v["median_ms"] for f, v in row.items() if isinstance(v, dict) and "median_ms" in v}
+        best = min(ok, key=ok.get)
+        out[key] = (ok[best], best)
+    return out, formats
 
 
 def one_seed(data, a, out, seed):
@@ -73,7 +119,9 @@ def mean_std(values):
 
 def main():
     p = argparse.ArgumentParser(description=__doc__, formatter_class=argparse.RawDescriptionHelpFormatter)
-    p.add_argument("--quick", action="store_true", help="1 seed, 160 px, 4/8 epochs, 200 images (<~60 min, 2 cores)")
+    p.add_argument("--quick", action="store_true",
+                   help="3 seeds, 200 images at 160 px, students 10 epochs, teacher 30, fine-tunes 5 per step "
+                        "(within 60 min on 2 cores)")
     p.add_argument("--seeds", type=int, nargs="+", default=[0, 1, 2])
     p.add_argument("--images", type=int, default=600)
     p.add_argument("--imgsz", type=int, default=320)
@@ -86,7 +134,7 @@ def main():
     p.add_argument("--out", default="runs/compress")
     a = p.parse_args()
     if a.quick:
-        a.seeds, a.images, a.imgsz, a.epochs, a.teacher_epochs = [0], 200, 160, 4, 8
+        a.seeds, a.images, a.imgsz, a.epochs, a.teacher_epochs = [0, 1, 2], 200, 160, 10, 30
     out = Path(a.out)
     out.mkdir(parents=True, exist_ok=True)
     data = out / "synth"
@@ -94,34 +142,59 @@ def main():
         gnv2("data", "synth", "--out", data, "--n", a.images, "--imgsz", a.imgsz, "--seed", 0)
     per_seed = [one_seed(data / "data.yaml", a, out, seed) for seed in a.seeds]
 
-    from gnv2.export.bench import cpu_model, onnx_latency
+    from gnv2.export.bench import cpu_model
     from gnv2.models.io import load_weights
     from gnv2.models.profile import count_gflops, count_params
 
-    targets = {f"{name} s{i}": (load_weights(w)[0], a.imgsz) for i, rows in enumerate(per_seed)
-               for name, (w, _) in rows.items()}
-    timed = onnx_latency(targets, formats=("onnx",))
+    maps = {(name, i): coco_map(w, data / "data.yaml", out / "coco" / f"{name.replace(' ', '_')}-s{i}")
+            for i, rows in enumerate(per_seed) for name, (w, _) in rows.items()}
+    timed, formats = latencies({f"{name} s{i}": (load_weights(w)[0], a.imgsz) for i, rows in enumerate(per_seed)
+                                for name, (w, _) in rows.items()})
     table = []
     for name in per_seed[0]:
         runs = [rows[name] for rows in per_seed]
         model = load_weights(runs[0][0])[0]
-        maps = [best_map(w) for w, _ in runs]
-        ms = [timed[f"{name} s{i}"]["onnx"]["median_ms"] for i in range(len(runs))]
+        best = [timed[f"{name} s{i}"] for i in range(len(runs))]
         table.append(dict(row=name, params=count_params(model), gflops=round(count_gflops(model, 640), 2),
-                          latency_ms=mean_std(ms), mAP50=mean_std([m[0] for m in maps]),
-                          mAP50_95=mean_std([m[1] for m in maps]), wall_s=mean_std([t for _, t in runs])))
-    print(f"CPU: {cpu_model()}; {len(a.seeds)} seed(s); {a.images} synth images at {a.imgsz} px; students "
-          f"{a.epochs} epochs, teacher {a.teacher_epochs}")
-    print(f"{'row':32s} {'params':>10s} {'GFLOPs':>7s} {'ms (onnx)':>14s} {'mAP50':>14s} {'mAP50-95':>14s} "
-          f"{'wall s':>12s}")
+                          latency_ms=mean_std([b[0] for b in best]), format="/".join(sorted({b[1] for b in best})),
+                          mAP50=mean_std([maps[name, i][0] for i in range(len(runs))]),
+                          mAP50_95=mean_std([maps[name, i][1] for i in range(len(runs))]),
+                          wall_s=mean_std([t for _, t in runs])))
+    print(f"CPU: {cpu_model()}; {len(a.seeds)} seed(s); {a.images} synth images at {a.imgsz} px, batch {a.batch}; "
+          f"students {a.epochs} epochs, teacher {a.teacher_epochs}, pruning {a.prune_steps} steps to {a.gflops}x "
+          f"GFLOPs with {a.epochs // 2 or 1} fine-tune epochs each; latency: best of {', '.join(formats)} "
+          f"(batch 1, median of 30 interleaved rounds)")
+    print(f"{'row':32s} {'params':>10s} {'GFLOPs':>7s} {'best ms':>12s} {'format':>9s} {'mAP50':>14s} "
+          f"{'mAP50-95':>14s} {'wall s':>10s}")
 
     def cell(v, f="{:.3f}"):
         return f"{f.format(v[0])}+-{f.format(v[1])}"
 
     for r in table:
-        print(f"{r['row']:32s} {r['params']:>10,d} {r['gflops']:>7.2f} {cell(r['latency_ms'], '{:.1f}'):>14s} "
-              f"{cell(r['mAP50']):>14s} {cell(r['mAP50_95']):>14s} {cell(r['wall_s'], '{:.0f}'):>12s}")
+        print(f"{r['row']:32s} {r['params']:>10,d} {r['gflops']:>7.2f} {cell(r['latency_ms'], '{:.1f}'):>12s} "
+              f"{r['format']:>9s} {cell(r['mAP50']):>14s} {cell(r['mAP50_95']):>14s} {cell(r['wall_s'], '{:.0f}'):>10s}")
+    targets_note(table)
     print(json.dumps({"table": table, "settings": vars(a)}))
+
+
+def targets_note(table):
+    """The issue's three targets, judged from the table (printed, not asserted)."""
+    rows = {r["row"]: r for r in table}
+    for model in ("yolov8n", "gnv2"):
+        alone, kd = rows[f"{model} alone"]["mAP50"], rows[f"{model} distilled"]["mAP50"]
+        gain = 100 * (kd[0] - alone[0])
+        print(f"target distilled >= +2 pt mAP50 beyond 2x std: {model} {gain:+.1f} pt (std {100 * alone[1]:.1f} / "
+              f"{100 * kd[1]:.1f} pt)")
+    for pruned, parent in (("yolov8s pruned", "teacher yolov8s"), ("gnv2 pruned", "gnv2 alone")):
+        p = next(r for name, r in rows.items() if name.startswith(pruned))
+        q = rows[parent]
+        print(f"target pruned+KD within 1 pt of its parent at <= 0.6x latency: {pruned}: "
+              f"{100 * (p['mAP50'][0] - q['mAP50'][0]):+.1f} pt, {p['latency_ms'][0] / q['latency_ms'][0]:.2f}x latency")
+    v8s = rows["teacher yolov8s"]
+    for name, r in rows.items():
+        if name.startswith("gnv2"):
+            print(f"moonshot (<= 0.65x yolov8s latency, within 1 pt mAP50): {name}: "
+                  f"{r['latency_ms'][0] / v8s['latency_ms'][0]:.2f}x, {100 * (r['mAP50'][0] - v8s['mAP50'][0]):+.1f} pt")
 
 
 if __name__ == "__main__":
