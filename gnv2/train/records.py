@@ -120,6 +120,13 @@ class RunFolder:
         formatted = {k: (f"{v:.6g}" if isinstance(v, float) else v) for k, v in row.items()}
         self._write_rows(rows + [formatted])
 
+    def start_fresh(self):
+        """Remove an earlier run's per-epoch records (results.csv, distill.csv, metrics.json) from this folder,
+        so a fresh run started into it with exist_ok neither continues its rows and time nor looks finished."""
+        if self.enabled:
+            for name in ("results.csv", "distill.csv", "metrics.json"):
+                (self.dir / name).unlink(missing_ok=True)
+
     def truncate(self, finished_epochs: int):
         """Keep only rows of epochs 1..finished_epochs (what the resumed checkpoint had finished)."""
         if self.enabled and self.csv.is_file():

@@ -155,6 +155,8 @@ class Trainer:
         if run_dir is None and self.dist.is_main:
             run_dir = next_run_dir(self.cfg["out"], self.cfg["name"], self.cfg["exist_ok"])
         self.run = RunFolder(ddp.broadcast_object(str(run_dir), self.dist), enabled=self.dist.is_main)
+        if not resumed:  # a fresh run into an existing folder (exist_ok) keeps none of the old run's records
+            self.run.start_fresh()
         self.run.write_args(self._record())
 
     def _build_loaders(self, data):

@@ -134,3 +134,29 @@ def test_upgrade_rows_reads_the_previous_and_the_padded_reference_layout():
     padded = [{"                  epoch": "1", "                   time": "7.5", "   metrics/mAP50(B)": "0.1"}]
     assert upgrade_rows(padded) == [{"epoch": "1", "time": "7.5", "metrics/mAP50(B)": "0.1"}]
     assert upgrade_rows(upgrade_rows(old)) == new
+
+
+def test_a_fresh_run_into_an_existing_folder_starts_its_records_anew(straight, tmp_path):
+    """exist_ok into a finished run's folder: results.csv holds the new run's epochs only, its time from 0,
+    and the old run's metrics.json and distill.csv are gone before the first epoch (a crash does not look done)."""
+    import shutil
+
+    old, _ = straight
+    folder = tmp_path / "run"
+    shutil.copytree(old, folder)
+    (folder / "distill.csv").write_text("epoch,teacher_s\n1,0.5\n")
+    first_time = float(read(folder / "results.csv")[1][-1]["time"])
+    with contextlib.redirect_stdout(io.StringIO()):
+        run = train("yolov8n", tiny_data_of(old), out=tmp_path, name="run", exist_ok=True, **dict(RECIPE, epochs=1))
+    assert run == folder
+    _, rows = read(folder / "results.csv")
+    assert [r["epoch"] for r in rows] == ["1"]
+    assert float(rows[0]["time"]) == pytest.approx(float(rows[0]["epoch_time_s"]) + float(rows[0]["val_time_s"]),
+                                                   rel=1e-5) and float(rows[0]["time"]) < first_time
+    assert not (folder / "distill.csv").exists() and json.loads((folder / "metrics.json").read_text())["epochs_done"] == 1
+
+
+def tiny_data_of(run):
+    import yaml
+
+    return yaml.safe_load((run / "args.yaml").read_text())["data"]
