@@ -36,7 +36,7 @@ demo: $(STAMP)
 	echo "demo: $$(( $$(date +%s) - start )) s after the install"
 
 test: $(STAMP)
-	$(BIN)/python -m pytest -q -p no:cacheprovider
+	$(BIN)/python -m pytest -q -p no:cacheprovider --durations=5
 
 # The C++ SLAM front end (examples/slam_frontend) on one frame: export for OpenCV's DNN, build, run, print JSON.
 # Weights: SLAM_WEIGHTS=path/best.pt, else the GNV2 that `make demo` trained, else the zoo GNV2 with random

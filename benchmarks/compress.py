@@ -120,8 +120,8 @@ def mean_std(values):
 def main():
     p = argparse.ArgumentParser(description=__doc__, formatter_class=argparse.RawDescriptionHelpFormatter)
     p.add_argument("--quick", action="store_true",
-                   help="3 seeds, 200 images at 160 px, students 10 epochs, teacher 30, fine-tunes 5 per step "
-                        "(within 60 min on 2 cores)")
+                   help="3 seeds, 160 images at 160 px, batch 8, students 20 epochs, teacher 30, fine-tunes 10 "
+                        "per step (within 60 min on 2 cores; at 10 student epochs they had not begun to learn)")
     p.add_argument("--seeds", type=int, nargs="+", default=[0, 1, 2])
     p.add_argument("--images", type=int, default=600)
     p.add_argument("--imgsz", type=int, default=320)
@@ -134,7 +134,7 @@ def main():
     p.add_argument("--out", default="runs/compress")
     a = p.parse_args()
     if a.quick:
-        a.seeds, a.images, a.imgsz, a.epochs, a.teacher_epochs = [0, 1, 2], 200, 160, 10, 30
+        a.seeds, a.images, a.imgsz, a.batch, a.epochs, a.teacher_epochs = [0, 1, 2], 160, 160, 8, 20, 30
     out = Path(a.out)
     out.mkdir(parents=True, exist_ok=True)
     data = out / "synth"
