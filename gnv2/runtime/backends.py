@@ -187,8 +187,9 @@ class OnnxPredictor:
     their output is already thresholded and cannot be scored at the validation threshold.
     """
 
-    def __init__(self, path, threads=None, providers=None):
-        self.backend = OnnxBackend(path, threads=threads, providers=providers)
+    def __init__(self, path, threads=None, providers=None, backend=None):
+        """``backend``: an opened runner of the same interface (an OpenVINO IR's); default ONNX Runtime."""
+        self.backend = backend or OnnxBackend(path, threads=threads, providers=providers)
         meta = self.backend.meta
         if meta.get("nms"):
             raise UserError(f"{path}: exported with --nms (its output is final detections); validate an export "

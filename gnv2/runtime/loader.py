@@ -106,11 +106,11 @@ def open_predictor(weights, device, imgsz=None):
     configs/deploy/defaults.yaml's).
     """
     suffix = Path(weights).suffix.lower()
-    if suffix == ".onnx":
-        runner = OnnxPredictor(weights)
+    if suffix in (".onnx", ".xml"):  # an OpenVINO IR through its backend, at the precision its card picks
+        runner = OnnxPredictor(weights, backend=open_backend(weights) if suffix == ".xml" else None)
         return runner, runner.names, resolve_imgsz(imgsz, runner.meta, weights), runner.end2end
     if suffix != ".pt":
-        raise UserError(not_weights(weights, "a .pt or .onnx"))
+        raise UserError(not_weights(weights, "a .pt, .onnx or OpenVINO .xml"))
     loaded = load_model(weights)
     model = loaded.model
     return model.to(device), list(model.names), model_card(loaded, imgsz).size, bool(model.end2end)

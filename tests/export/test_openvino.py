@@ -300,3 +300,21 @@ def test_accuracy_aware_int8_stays_within_the_drop_asked_for(frames, tmp_path):
     fidelity, _ = ov_export.output_fidelity(fp32, inputs)(int8, inputs)
     assert 0.99 - 1e-6 <= fidelity <= 1.0
     assert ovb.OpenVinoBackend(xml, threads=1).meta == meta
+
+
+def test_val_scores_an_ir_as_it_scores_the_onnx(gnv2_ir, frames):
+    """``gnv2 val --weights model.xml``: open_predictor gives the IR's names, size and end2end as for the
+    ONNX export, and raw outputs of the same shape that agree with it (BF16 here where the CPU has it)."""
+    import torch
+
+    from gnv2.runtime.detector import preprocess
+    from gnv2.runtime.loader import open_predictor
+
+    xml, _, _, onnx_path = gnv2_ir
+    ir, names, size, end2end = open_predictor(xml, torch.device("cpu"))
+    ref, ref_names, ref_size, ref_end2end = open_predictor(onnx_path, torch.device("cpu"))
+    assert (names, size, end2end) == (ref_names, ref_size, ref_end2end) == (["class0", "class1"], IMGSZ, False)
+    x = preprocess(frames, IMGSZ)[0]
+    a, b = ir(x), ref(x)
+    assert a.shape == b.shape == (2, 4 + 2, b.shape[2])
+    assert float(np.corrcoef(a.flatten().numpy(), b.flatten().numpy())[0, 1]) > 0.999
