@@ -99,7 +99,7 @@ def test_a_name_that_is_no_weights_file_says_what_to_give(inputs, tmp_path, capf
 
 
 def test_val_gets_the_same_refusal(inputs):
-    with pytest.raises(UserError, match=r"--weights yolov8n: a zoo model name .*expected a \.pt or \.onnx"):
+    with pytest.raises(UserError, match=r"--weights yolov8n: a zoo model name .*expected a \.pt, \.onnx or OpenVINO \.xml"):
         open_predictor("yolov8n", "cpu")
     with pytest.raises(UserError, match=r"model\.yaml: a model YAML"):
         open_predictor(inputs / "model.yaml", "cpu")

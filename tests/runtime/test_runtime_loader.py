@@ -50,5 +50,5 @@ def test_backends_and_predictors_report_the_checkpoints_size_and_names(trained_p
     assert (names, imgsz, end2end) == (NAMES, 96, False) and not predictor.training
     with pytest.raises(UserError, match="expected .onnx, .engine or .pt"):
         open_backend(tmp_path / "model.tflite")
-    with pytest.raises(UserError, match="expected a .pt or .onnx"):
+    with pytest.raises(UserError, match=r"expected a \.pt, \.onnx or OpenVINO \.xml"):
         open_predictor(tmp_path / "model.engine", "cpu")
