@@ -22,7 +22,7 @@ from tqdm import tqdm
 
 from gnv2.ablate.lock import HOST, RowLock, read_holder
 from gnv2.ablate.plan import RunSpec
-from gnv2.ablate.profiles import ProfileCache
+from gnv2.ablate.profiles import FIELDS as PROFILE_FIELDS, ProfileCache
 from gnv2.ablate.state import (GRID_FILE, TRAIN_DIR, fingerprint, log_attempt, read_row, read_run_metrics, row_weights,
                                write_row)
 from gnv2.train.config import resolve_config
@@ -262,7 +262,7 @@ class GridRunner:
         record = json.loads((folder / "prune.json").read_text())
         model, _ = load_weights(folder / "pruned.pt")
         full = profile_model(spec.model, nc=self.nc, imgsz=self._imgsz(spec), model=model)
-        state["profile"] = {"nc": full["nc"], "imgsz": full["imgsz"], **{k: full[k] for k in ("params", "gflops", "size_mb")}}
+        state["profile"] = {"nc": full["nc"], "imgsz": full["imgsz"], **{k: full[k] for k in PROFILE_FIELDS}}
         state["weights"] = str((folder / "pruned.pt").relative_to(self.out))
         return Path(record["steps"][-1]["run"])
 
