@@ -58,7 +58,7 @@ def worker(a):
     import torch
 
     from gnv2.models import build_model
-    from gnv2.train.amp import autocast, float_predictions
+    from gnv2.train.amp import autocast, float_predictions, norm_in_fp32
     from gnv2.train.ema import ModelEMA
     from gnv2.train.kernel_choice import apply_kernels, kernel_set
     from gnv2.train.loss import build_loss
@@ -73,12 +73,14 @@ def worker(a):
         images = images.contiguous(memory_format=torch.channels_last)
     choice = kernel_set(a.conv_kernel, "cpu")
     apply_kernels(model, choice)
+    precision, _, norm = a.precision.partition("-")  # 'bf16-all': bf16_norm: bf16 (BatchNorm in BF16 too)
+    norm_in_fp32(model, precision, "bf16" if norm == "all" else "fp32")  # as the trainer does
     optimizer = build_optimizer(model, "SGD", lr=0.01, momentum=0.937, weight_decay=5e-4)
     ema = ModelEMA(model)
     times = []
     for k in range(a.warmup + a.steps):
         t = time.perf_counter()
-        with autocast(a.precision, "cpu"):
+        with autocast(precision, "cpu"):
             preds = model(images)
         loss, _ = loss_fn(float_predictions(preds), targets)
         loss.backward()
@@ -114,8 +116,9 @@ def main():
     ap.add_argument("--warmup", type=int, default=2)
     ap.add_argument("--rounds", type=int, default=3)
     ap.add_argument("--conv-kernel", default="direct", help="gnv2's conv kernels (default: direct, as gnv2 train)")
-    ap.add_argument("--precisions", nargs="+", default=["fp32", "bf16"], choices=["fp32", "bf16"],
-                    help="gnv2's step precisions (bf16 only where the CPU has native BF16)")
+    ap.add_argument("--precisions", nargs="+", default=["fp32", "bf16"], choices=["fp32", "bf16", "bf16-all"],
+                    help="gnv2's step precisions (bf16 only where the CPU has native BF16; bf16-all: BatchNorm in "
+                         "BF16 too, as gnv2 train --bf16-norm bf16)")
     ap.add_argument("--channels-last", default=True, action=argparse.BooleanOptionalAction,
                     help="channels-last batch, as gnv2 train's channels_last: true (default on)")
     ap.add_argument("--precision", default="fp32", help=argparse.SUPPRESS)
@@ -160,10 +163,10 @@ def main():
         for p in precisions:
             ratio = med[(light, f"gnv2 {p}")] / med[(base, f"gnv2 {p}")]
             print(f"{p}: GNV2 step = {ratio:.2f}x gnv2's YOLOv8s step (GNV2 s/step / YOLOv8s s/step; target <= 1.0)")
-    if "bf16" in precisions and "fp32" in precisions:
+    for p in (q for q in precisions if q != "fp32" and "fp32" in precisions):
         for model in a.models:
-            gain = med[(model, "gnv2 fp32")] / med[(model, "gnv2 bf16")]
-            print(f"{model}: BF16 gain = {gain:.2f}x (FP32 s/step / BF16 s/step; target >= 1.5)")
+            gain = med[(model, "gnv2 fp32")] / med[(model, f"gnv2 {p}")]
+            print(f"{model}: {p.upper()} gain = {gain:.2f}x (FP32 s/step / {p.upper()} s/step; target >= 1.5)")
     print(f"CPU: {cpu_model()}")
     return 0
 

@@ -8,6 +8,12 @@ BF16 keeps FP32's exponent range, so the CPU path needs no loss scaling.
 Only the model's forward runs under autocast: its parameters, BatchNorm running statistics and the EMA
 stay FP32 (autocast never changes a tensor in place), and the predictions are cast to FP32 before the
 loss, so the task-aligned assigner, the IoU and DFL terms and the backward's first gradients are FP32.
+Under BF16 the convolutions alone compute in BF16: ``norm_in_fp32`` hands every BatchNorm its input in
+FP32, so normalisation, the activation after it, residual sums and concatenations stay FP32 and the next
+conv takes BF16 again. Measured on synth240 (yolov8n, 20 epochs at 160, 3 seeds, mAP50): all-BF16 autocast
+0.672 +- 0.024, BF16 convs with FP32 normalisation 0.698 +- 0.006, FP32 0.733 +- 0.005; the casts cost 3-9%
+of a yolov8n step at 160 and 32% of a YOLOv8s step at 320 (Sapphire Rapids, 2 cores), so ``bf16_norm: bf16``
+keeps the all-BF16 path for who wants the fastest step.
 
 The layout is the other half of a fast CPU step: with ``channels_last: true`` the trainer hands the model a
 channels-last batch on the CPU as well (the weights stay as they are, so state dicts and checkpoints do
@@ -21,6 +27,7 @@ import contextlib
 import torch
 
 from gnv2.utils.cpu import has_native_bf16
+from gnv2.utils.errors import ConfigError
 
 PRECISIONS = ("fp32", "bf16", "fp16")
 AUTOCAST_DTYPES = {"bf16": torch.bfloat16, "fp16": torch.float16}
@@ -46,6 +53,24 @@ def autocast(precision: str, device_type: str):
     return torch.autocast(device_type, dtype=AUTOCAST_DTYPES[precision])
 
 
+def _norm_input_to_fp32(_module, args):
+    x = args[0]
+    return (x.float(), *args[1:]) if x.dtype == torch.bfloat16 else None
+
+
+def norm_in_fp32(model, precision: str, bf16_norm: str = "fp32") -> list:
+    """Under 'bf16' with ``bf16_norm: fp32`` (the default), every BatchNorm of ``model`` takes its input in
+    FP32 (see above); the hook handles. ``bf16_norm: bf16`` leaves it to autocast (BF16 maps: a faster step).
+
+    A no-op on FP32 inputs, so the EMA's copy and an FP32 forward of the same module are unchanged."""
+    if str(bf16_norm).lower() not in ("fp32", "bf16"):
+        raise ConfigError(f"bf16_norm: {bf16_norm!r} is not supported; use fp32 or bf16")
+    if precision != "bf16" or str(bf16_norm).lower() == "bf16":
+        return []
+    norms = (m for m in model.modules() if isinstance(m, torch.nn.modules.batchnorm._BatchNorm))
+    return [m.register_forward_pre_hook(_norm_input_to_fp32) for m in norms]
+
+
 def float_predictions(preds):
     """The model's training outputs (a list of maps, or a dict of such lists for YOLOv10) as FP32."""
     if isinstance(preds, dict):
@@ -55,8 +80,10 @@ def float_predictions(preds):
     return preds.float() if isinstance(preds, torch.Tensor) and preds.is_floating_point() else preds
 
 
-def describe(precision: str, amp: bool, device_type: str) -> str:
+def describe(precision: str, amp: bool, device_type: str, bf16_norm: str = "fp32") -> str:
     """One line for the log: the precision that runs, and why when amp was asked for but is not used."""
+    if precision == "bf16":
+        return f"precision: bf16 (convs; BatchNorm {str(bf16_norm).lower()})"
     if precision != "fp32" or not amp:
         return f"precision: {precision}" + ("" if amp else " (amp off)")
     why = "no native BF16 on this CPU (amx_bf16 / avx512_bf16)" if device_type == "cpu" else f"no AMP on {device_type}"

@@ -25,7 +25,7 @@ from gnv2.models.io import read_checkpoint
 from gnv2.models.zoo import model_from_config
 from gnv2.train import checkpoint as ckpt_io
 from gnv2.train import ddp
-from gnv2.train.amp import autocast, float_predictions, train_precision
+from gnv2.train.amp import autocast, float_predictions, norm_in_fp32, train_precision
 from gnv2.train.amp import describe as describe_precision
 from gnv2.train.config import resolved_paths
 from gnv2.train.early_stop import EarlyStop
@@ -97,6 +97,7 @@ class Trainer:
         self.distiller = build_distiller(self.cfg, model, self.names, self.device, self._path("teacher"))  # --teacher
         self._build_loaders(data)
         self._resolve_auto_settings(model)
+        norm_in_fp32(model, self.precision, self.cfg["bf16_norm"])  # BF16 convs, FP32 BatchNorm (gnv2.train.amp)
         self._open_run_folder(resumed)
         if not resumed:
             plot_labels_figure(self.run, self.cfg, self.train_loader.dataset, self.names)  # labels.jpg
@@ -147,7 +148,7 @@ class Trainer:
             if reason:
                 tqdm.write(f"optimizer auto: {reason}")
             tqdm.write(describe(self.cfg["conv_kernel"], counts))
-            tqdm.write(describe_precision(self.precision, self.cfg["amp"], self.device.type))
+            tqdm.write(describe_precision(self.precision, self.cfg["amp"], self.device.type, self.cfg["bf16_norm"]))
 
     def _open_run_folder(self, resumed):
         """Rank 0 picks the folder (a resumed run keeps its own) and tells the others."""

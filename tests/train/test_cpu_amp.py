@@ -44,6 +44,64 @@ def test_the_bf16_autocast_lowers_a_conv_and_float_predictions_restores_fp32():
     assert conv.weight.dtype == torch.float32
 
 
+def _record_dtypes(model, kind):
+    seen = []
+    for m in model.modules():
+        if isinstance(m, kind):
+            m.register_forward_hook(lambda mod, inp, out: seen.append((inp[0].dtype, out.dtype)))
+    return seen
+
+
+def test_under_bf16_the_convs_compute_in_bf16_and_every_batchnorm_in_fp32():
+    from gnv2.models import build_model
+
+    torch.manual_seed(0)
+    model = build_model("yolov8n", nc=2).train()
+    x = torch.rand(2, 3, 64, 64)
+    assert amp.norm_in_fp32(model, "fp32") == [] and amp.norm_in_fp32(model, "fp16") == []
+    handles = amp.norm_in_fp32(model, "bf16")
+    bn_seen = _record_dtypes(model, torch.nn.BatchNorm2d)
+    conv_seen = _record_dtypes(model, torch.nn.Conv2d)
+    with amp.autocast("bf16", "cpu"):
+        maps = model(x)
+    n_bn = sum(isinstance(m, torch.nn.BatchNorm2d) for m in model.modules())
+    assert len(handles) == n_bn and len(bn_seen) == n_bn
+    assert set(bn_seen) == {(torch.float32, torch.float32)}  # normalisation (and what follows it) in FP32
+    assert {out for _, out in conv_seen} == {torch.bfloat16}  # every conv still computes in BF16
+    assert torch.float32 in {inp for inp, _ in conv_seen}  # ... on FP32 maps, that autocast casts for it
+    sum(m.float().sum() for m in maps).backward()  # gradients flow back through the casts
+    trained = [p for p in model.parameters() if p.requires_grad]
+    assert trained and all(p.grad is not None and p.grad.dtype == torch.float32 for p in trained)
+
+
+def test_bf16_norm_bf16_leaves_batchnorm_to_autocast_and_a_typo_is_refused():
+    from gnv2.models import build_model
+    from gnv2.utils.errors import ConfigError
+
+    model = build_model("yolov8n", nc=2).train()
+    assert amp.norm_in_fp32(model, "bf16", "bf16") == []
+    bn_seen = _record_dtypes(model, torch.nn.BatchNorm2d)
+    with amp.autocast("bf16", "cpu"):
+        model(torch.rand(1, 3, 64, 64))
+    assert {inp for inp, _ in bn_seen} == {torch.bfloat16}
+    with pytest.raises(ConfigError, match="bf16_norm: 'fp16' is not supported"):
+        amp.norm_in_fp32(model, "bf16", "fp16")
+
+
+def test_the_norm_hooks_leave_an_fp32_forward_bit_identical():
+    """The EMA's copy carries the hooks too: its FP32 forward (validation, export) must not change."""
+    from gnv2.models import build_model
+
+    torch.manual_seed(0)
+    model = build_model("yolov8n", nc=2).eval()
+    x = torch.rand(1, 3, 64, 64)
+    with torch.no_grad():
+        before = model(x)
+        amp.norm_in_fp32(model, "bf16")
+        after = model(x)
+    assert torch.equal(before, after)
+
+
 def _fake_flags(monkeypatch, flags):
     monkeypatch.setattr(cpu, "cpu_flags", lambda: frozenset(flags))
 
@@ -66,7 +124,7 @@ def test_forced_bf16_runs_the_forward_in_bf16_and_keeps_bn_loss_assigner_and_ema
                                                                                         monkeypatch, capsys):
     """The BF16 path on any CPU (its flags mocked): autocast emulates BF16 where the hardware lacks it."""
     _fake_flags(monkeypatch, SAPPHIRE_RAPIDS)
-    raw, assigner_inputs, losses, layouts, kept = [], [], [], [], {}
+    raw, assigner_inputs, losses, layouts, norm_inputs, kept = [], [], [], [], [], {}
 
     def recording_float_predictions(preds):
         raw.extend(p.dtype for p in preds)
@@ -83,6 +141,9 @@ def test_forced_bf16_runs_the_forward_in_bf16_and_keeps_bn_loss_assigner_and_ema
         model.register_forward_pre_hook(  # channels_last: true feeds a channels-last batch on the CPU too
             lambda m, inp: layouts.append(inp[0].is_contiguous(memory_format=torch.channels_last)) if m.training else None)
         fn.register_forward_hook(lambda m, inp, out: losses.append((out[0].dtype, out[1].dtype)))
+        for m in model.modules():  # what each BatchNorm computes on while training
+            if isinstance(m, torch.nn.BatchNorm2d):
+                m.register_forward_hook(lambda mod, inp, out: norm_inputs.append(inp[0].dtype) if mod.training else None)
         return fn
 
     real_after_train = trainer_module.Trainer.after_train
@@ -99,11 +160,12 @@ def test_forced_bf16_runs_the_forward_in_bf16_and_keeps_bn_loss_assigner_and_ema
 
     assert yaml.safe_load((run / "args.yaml").read_text())["precision"] == "bf16"
     printed = capsys.readouterr()
-    assert "precision: bf16" in printed.out + printed.err
+    assert "precision: bf16 (convs; BatchNorm fp32)" in printed.out + printed.err
     steps = 32 // TINY["batch"]
     assert raw and set(raw) == {torch.bfloat16} and len(raw) == 3 * steps  # three maps per training step
     assert assigner_inputs and set(assigner_inputs) == {torch.float32}
     assert layouts == [True] * steps
+    assert norm_inputs and set(norm_inputs) == {torch.float32}  # BF16 convs, FP32 normalisation
     assert losses and set(losses) == {(torch.float32, torch.float32)}
     t = kept["trainer"]
     bns = [m for m in t.model.modules() if isinstance(m, torch.nn.BatchNorm2d)]
