@@ -95,7 +95,7 @@ def main():
     a = ap.parse_args()
     from gnv2.models import build_model
     from gnv2.train import keep_freed_memory
-    from gnv2.train.amp import norm_in_fp32
+    from gnv2.train.amp import prepare
 
     keep_freed_memory()
     autocast = (lambda: torch.autocast("cpu", dtype=torch.bfloat16)) if a.bf16 else contextlib.nullcontext
@@ -109,7 +109,7 @@ def main():
     for name in a.models:
         torch.manual_seed(0)
         model = build_model(name, nc=2).train()
-        norm_in_fp32(model, "bf16" if a.bf16 else "fp32")  # as the trainer's BF16 path does
+        prepare(model, "bf16" if a.bf16 else "fp32")  # as the trainer's BF16 path does
         if a.channels_last:
             model = model.to(memory_format=torch.channels_last)
         flops, runs = {}, []

@@ -58,7 +58,7 @@ def worker(a):
     import torch
 
     from gnv2.models import build_model
-    from gnv2.train.amp import autocast, float_predictions, norm_in_fp32
+    from gnv2.train.amp import autocast, float_predictions, prepare
     from gnv2.train.ema import ModelEMA
     from gnv2.train.kernel_choice import apply_kernels, kernel_set
     from gnv2.train.loss import build_loss
@@ -74,7 +74,7 @@ def worker(a):
     choice = kernel_set(a.conv_kernel, "cpu")
     apply_kernels(model, choice)
     precision, _, norm = a.precision.partition("-")  # 'bf16-all': bf16_norm: bf16 (BatchNorm in BF16 too)
-    norm_in_fp32(model, precision, "bf16" if norm == "all" else "fp32")  # as the trainer does
+    prepare(model, precision, "bf16" if norm == "all" else "fp32")  # as the trainer does
     optimizer = build_optimizer(model, "SGD", lr=0.01, momentum=0.937, weight_decay=5e-4)
     ema = ModelEMA(model)
     times = []

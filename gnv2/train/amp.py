@@ -25,6 +25,7 @@ contiguous maps. A fixed rule of the setting, like the precision: never chosen b
 import contextlib
 
 import torch
+from torch import nn
 
 from gnv2.utils.cpu import has_native_bf16
 from gnv2.utils.errors import ConfigError
@@ -71,6 +72,34 @@ def norm_in_fp32(model, precision: str, bf16_norm: str = "fp32") -> list:
     return [m.register_forward_pre_hook(_norm_input_to_fp32) for m in norms]
 
 
+class GroupedConvFP32(nn.Conv2d):
+    """An ``nn.Conv2d`` (same parameters and state_dict) that computes in FP32 inside a CPU autocast region."""
+
+    def forward(self, x):
+        if x.device.type == "cpu" and torch.is_autocast_enabled("cpu"):
+            with torch.autocast("cpu", enabled=False):
+                return super().forward(x.float())
+        return super().forward(x)
+
+
+def grouped_convs_in_fp32(model, precision: str) -> int:
+    """Under 'bf16', every plain grouped ``nn.Conv2d`` of ``model`` becomes a GroupedConvFP32 (only its class
+    changes, as gnv2.train.train_kernels does); how many. Convs of a named fast kernel set keep their class."""
+    if precision != "bf16":
+        return 0
+    grouped = [m for m in model.modules() if type(m) is nn.Conv2d and m.groups > 1]
+    for m in grouped:
+        m.__class__ = GroupedConvFP32
+    return len(grouped)
+
+
+def prepare(model, precision: str, bf16_norm: str = "fp32") -> None:
+    """What a training step at ``precision`` needs of the model: under BF16, FP32 BatchNorm (unless
+    ``bf16_norm: bf16``) and FP32 grouped convs; nothing otherwise. Call after the conv kernels are set."""
+    norm_in_fp32(model, precision, bf16_norm)
+    grouped_convs_in_fp32(model, precision)
+
+
 def float_predictions(preds):
     """The model's training outputs (a list of maps, or a dict of such lists for YOLOv10) as FP32."""
     if isinstance(preds, dict):
@@ -83,7 +112,7 @@ def float_predictions(preds):
 def describe(precision: str, amp: bool, device_type: str, bf16_norm: str = "fp32") -> str:
     """One line for the log: the precision that runs, and why when amp was asked for but is not used."""
     if precision == "bf16":
-        return f"precision: bf16 (convs; BatchNorm {str(bf16_norm).lower()})"
+        return f"precision: bf16 (dense convs bf16; grouped convs fp32; BatchNorm {str(bf16_norm).lower()})"
     if precision != "fp32" or not amp:
         return f"precision: {precision}" + ("" if amp else " (amp off)")
     why = "no native BF16 on this CPU (amx_bf16 / avx512_bf16)" if device_type == "cpu" else f"no AMP on {device_type}"

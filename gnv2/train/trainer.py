@@ -25,8 +25,9 @@ from gnv2.models.io import read_checkpoint
 from gnv2.models.zoo import model_from_config
 from gnv2.train import checkpoint as ckpt_io
 from gnv2.train import ddp
-from gnv2.train.amp import autocast, float_predictions, norm_in_fp32, train_precision
+from gnv2.train.amp import autocast, float_predictions, train_precision
 from gnv2.train.amp import describe as describe_precision
+from gnv2.train.amp import prepare as prepare_precision
 from gnv2.train.config import resolved_paths
 from gnv2.train.early_stop import EarlyStop
 from gnv2.train.ema import ModelEMA, unwrap
@@ -97,7 +98,7 @@ class Trainer:
         self.distiller = build_distiller(self.cfg, model, self.names, self.device, self._path("teacher"))  # --teacher
         self._build_loaders(data)
         self._resolve_auto_settings(model)
-        norm_in_fp32(model, self.precision, self.cfg["bf16_norm"])  # BF16 convs, FP32 BatchNorm (gnv2.train.amp)
+        prepare_precision(model, self.precision, self.cfg["bf16_norm"])  # BF16: FP32 BatchNorm, grouped convs
         self._open_run_folder(resumed)
         if not resumed:
             plot_labels_figure(self.run, self.cfg, self.train_loader.dataset, self.names)  # labels.jpg

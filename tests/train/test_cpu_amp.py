@@ -88,6 +88,44 @@ def test_bf16_norm_bf16_leaves_batchnorm_to_autocast_and_a_typo_is_refused():
         amp.norm_in_fp32(model, "bf16", "fp16")
 
 
+def test_grouped_convs_compute_in_fp32_under_bf16_equal_to_fp32_with_the_same_state_dict():
+    """GNV2's depthwise convs: under BF16 autocast their outputs and gradients are exactly an FP32 conv's."""
+    import copy
+
+    from gnv2.models import build_model
+
+    torch.manual_seed(0)
+    model = build_model("gnv2", nc=2).train()
+    plain = copy.deepcopy(model)
+    keys = {k: v.clone() for k, v in model.state_dict().items()}
+    assert amp.grouped_convs_in_fp32(model, "fp32") == 0
+    n = amp.grouped_convs_in_fp32(model, "bf16")
+    grouped = [m for m in model.modules() if isinstance(m, amp.GroupedConvFP32)]
+    assert n == len(grouped) > 10 and all(m.groups > 1 for m in grouped)
+    assert not any(type(m) is torch.nn.Conv2d and m.groups > 1 for m in model.modules())
+    state = model.state_dict()
+    assert list(state) == list(keys) and all(torch.equal(state[k], keys[k]) for k in keys)
+    image = torch.rand(1, 3, 64, 64)
+    with torch.no_grad():  # outside autocast (validation, export): the plain conv, bit for bit
+        assert torch.equal(model.eval()(image), plain.eval()(image))
+    model.train(), plain.train()
+    conv_seen = _record_dtypes(model, torch.nn.Conv2d)
+    with amp.autocast("bf16", "cpu"):
+        model(torch.rand(1, 3, 64, 64))
+    assert {out for _, out in conv_seen} == {torch.bfloat16, torch.float32}  # dense BF16, grouped FP32
+    conv, ref = grouped[0], next(m for m in plain.modules() if type(m) is torch.nn.Conv2d and m.groups > 1)
+    x = torch.randn(2, conv.in_channels, 12, 12)
+    xa, xb = x.clone().requires_grad_(), x.clone().requires_grad_()
+    with amp.autocast("bf16", "cpu"):
+        ya = conv(xa)
+    yb = ref(xb)
+    assert ya.dtype == torch.float32 and torch.equal(ya, yb)
+    g = torch.randn_like(yb)
+    ya.backward(g)
+    yb.backward(g)
+    assert torch.equal(xa.grad, xb.grad) and torch.equal(conv.weight.grad, ref.weight.grad)
+
+
 def test_the_norm_hooks_leave_an_fp32_forward_bit_identical():
     """The EMA's copy carries the hooks too: its FP32 forward (validation, export) must not change."""
     from gnv2.models import build_model
@@ -152,6 +190,8 @@ def test_forced_bf16_runs_the_forward_in_bf16_and_keeps_bn_loss_assigner_and_ema
         kept["trainer"] = self
         return real_after_train(self)
 
+    grouped_calls, real_grouped = [], amp.grouped_convs_in_fp32
+    monkeypatch.setattr(amp, "grouped_convs_in_fp32", lambda m, p: grouped_calls.append(p) or real_grouped(m, p))
     monkeypatch.setattr(trainer_module, "float_predictions", recording_float_predictions)
     monkeypatch.setattr(loss_module, "task_aligned_assign", recording_assign)
     monkeypatch.setattr(trainer_module, "build_loss", recording_build_loss)
@@ -160,7 +200,8 @@ def test_forced_bf16_runs_the_forward_in_bf16_and_keeps_bn_loss_assigner_and_ema
 
     assert yaml.safe_load((run / "args.yaml").read_text())["precision"] == "bf16"
     printed = capsys.readouterr()
-    assert "precision: bf16 (convs; BatchNorm fp32)" in printed.out + printed.err
+    assert "precision: bf16 (dense convs bf16; grouped convs fp32; BatchNorm fp32)" in printed.out + printed.err
+    assert grouped_calls == ["bf16"]  # the trainer prepared the model for its precision
     steps = 32 // TINY["batch"]
     assert raw and set(raw) == {torch.bfloat16} and len(raw) == 3 * steps  # three maps per training step
     assert assigner_inputs and set(assigner_inputs) == {torch.float32}
