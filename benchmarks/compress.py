@@ -8,7 +8,9 @@ On a `gnv2 data synth` barn set (people and cows), per seed:
     yolov8s-p   the teacher pruned to <= --gflops of its GFLOPs (gnv2 prune), each step fine-tuned from it
     gnv2-p      gnv2 (alone) pruned the same way, its fine-tunes distilled from the teacher
 
-Columns: params, GFLOPs (640), latency at --imgsz on this CPU in ONNX Runtime FP32 and (with the openvino
+Columns: params, GFLOPs (640), latency at --imgsz and at 640 (where the GFLOPs are quoted and where the
+per-layer overhead of a 160 px input no longer hides the FLOPs; --latency-imgsz to choose) on this CPU in
+ONNX Runtime FP32 and (with the openvino
 extra) OpenVINO at the precision its deploy card picks for this CPU (BF16 with AMX/AVX-512-BF16), all rows
 timed round-robin in one process after every run (the report's timer, gnv2.export.bench.onnx_latency), the
 best of the two named per row; mAP50 / mAP50-95 of each row's final weights on the val split scored by
@@ -29,6 +31,8 @@ import time
 from pathlib import Path
 
 from finetune_vs_scratch import gnv2  # one subprocess runner (benchmarks/ is on sys.path)
+
+START = time.time()
 
 
 def once(out, name, weights, work):
@@ -85,14 +89,14 @@ def coco_map(weights, data, folder):
     return max(float(ev.stats[1]), 0.0), max(float(ev.stats[0]), 0.0)
 
 
-def latencies(targets):
+def latencies(targets, runs=30):
     """{key: (best ms, its format)}: ONNX Runtime FP32 and, where installed, OpenVINO at the card's precision."""
     import importlib.util
 
     from gnv2.export.bench import onnx_latency
 
     formats = ("onnx", "openvino") if importlib.util.find_spec("openvino") else ("onnx",)
-    timed = onnx_latency(targets, formats=formats, runs=30)
+    timed = onnx_latency(targets, formats=formats, runs=runs)
     out = {}
     for key, row in timed.items():
         ok = {f: v["median_ms"] for f, v in row.items() if isinstance(v, dict) and "median_ms" in v}
@@ -132,6 +136,8 @@ def main():
     p.add_argument("--gflops", type=float, default=0.6)
     p.add_argument("--prune-steps", type=int, default=2)
     p.add_argument("--out", default="runs/compress")
+    p.add_argument("--latency-imgsz", type=int, nargs="+",
+                   help="sizes to time at (default: --imgsz and 640, the size GFLOPs are quoted at)")
     a = p.parse_args()
     if a.quick:
         a.seeds, a.images, a.imgsz, a.batch, a.epochs, a.teacher_epochs = [0, 1, 2], 160, 160, 8, 20, 30
@@ -148,32 +154,43 @@ def main():
 
     maps = {(name, i): coco_map(w, data / "data.yaml", out / "coco" / f"{name.replace(' ', '_')}-s{i}")
             for i, rows in enumerate(per_seed) for name, (w, _) in rows.items()}
-    timed, formats = latencies({f"{name} s{i}": (load_weights(w)[0], a.imgsz) for i, rows in enumerate(per_seed)
-                                for name, (w, _) in rows.items()})
+    sizes = list(dict.fromkeys(a.latency_imgsz or [a.imgsz, 640]))
+    timed = {}
+    for sz in sizes:  # the trained size with 30 rounds; 640 (where GFLOPs are quoted) with 20, it costs 16x more
+        part, formats = latencies({f"{name} s{i} @{sz}": (load_weights(w)[0], sz) for i, rows in enumerate(per_seed)
+                                   for name, (w, _) in rows.items()}, runs=30 if sz == a.imgsz else 20)
+        timed.update(part)
     table = []
     for name in per_seed[0]:
         runs = [rows[name] for rows in per_seed]
         model = load_weights(runs[0][0])[0]
-        best = [timed[f"{name} s{i}"] for i in range(len(runs))]
+        lat = {}
+        for sz in sizes:
+            best = [timed[f"{name} s{i} @{sz}"] for i in range(len(runs))]
+            lat[sz] = dict(ms=mean_std([b[0] for b in best]), format="/".join(sorted({b[1] for b in best})))
         table.append(dict(row=name, params=count_params(model), gflops=round(count_gflops(model, 640), 2),
-                          latency_ms=mean_std([b[0] for b in best]), format="/".join(sorted({b[1] for b in best})),
+                          latency=lat, latency_ms=lat[sizes[0]]["ms"],
                           mAP50=mean_std([maps[name, i][0] for i in range(len(runs))]),
                           mAP50_95=mean_std([maps[name, i][1] for i in range(len(runs))]),
                           wall_s=mean_std([t for _, t in runs])))
     print(f"CPU: {cpu_model()}; {len(a.seeds)} seed(s); {a.images} synth images at {a.imgsz} px, batch {a.batch}; "
           f"students {a.epochs} epochs, teacher {a.teacher_epochs}, pruning {a.prune_steps} steps to {a.gflops}x "
-          f"GFLOPs with {a.epochs // 2 or 1} fine-tune epochs each; latency: best of {', '.join(formats)} "
-          f"(batch 1, median of 30 interleaved rounds)")
-    print(f"{'row':32s} {'params':>10s} {'GFLOPs':>7s} {'best ms':>12s} {'format':>9s} {'mAP50':>14s} "
-          f"{'mAP50-95':>14s} {'wall s':>10s}")
+          f"GFLOPs with {a.epochs // 2 or 1} fine-tune epochs each; latency at {', '.join(map(str, sizes))} px: best of "
+          f"{', '.join(formats)} (batch 1, median of interleaved rounds)")
+    lat_head = "".join(f" {'ms @' + str(sz):>12s} {'format':>9s}" for sz in sizes)
+    print(f"{'row':32s} {'params':>10s} {'GFLOPs':>7s}{lat_head} {'mAP50':>14s} {'mAP50-95':>14s} {'wall s':>10s}")
 
     def cell(v, f="{:.3f}"):
         return f"{f.format(v[0])}+-{f.format(v[1])}"
 
     for r in table:
-        print(f"{r['row']:32s} {r['params']:>10,d} {r['gflops']:>7.2f} {cell(r['latency_ms'], '{:.1f}'):>12s} "
-              f"{r['format']:>9s} {cell(r['mAP50']):>14s} {cell(r['mAP50_95']):>14s} {cell(r['wall_s'], '{:.0f}'):>10s}")
-    targets_note(table)
+        lat = "".join(f" {cell(v['ms'], '{:.1f}'):>12s} {v['format']:>9s}" for v in r["latency"].values())
+        print(f"{r['row']:32s} {r['params']:>10,d} {r['gflops']:>7.2f}{lat} {cell(r['mAP50']):>14s} "
+              f"{cell(r['mAP50_95']):>14s} {cell(r['wall_s'], '{:.0f}'):>10s}")
+    for sz in sizes:
+        print(f"-- targets with latency at {sz} px")
+        targets_note([dict(r, latency_ms=r["latency"][sz]["ms"]) for r in table])
+    print(f"whole run: {time.time() - START:.0f} s")
     print(json.dumps({"table": table, "settings": vars(a)}))
 
 
