@@ -73,8 +73,8 @@ def worker(a):
         images = images.contiguous(memory_format=torch.channels_last)
     choice = kernel_set(a.conv_kernel, "cpu")
     apply_kernels(model, choice)
-    precision, _, norm = a.precision.partition("-")  # 'bf16-all': bf16_norm: bf16 (BatchNorm in BF16 too)
-    prepare(model, precision, "bf16" if norm == "all" else "fp32")  # as the trainer does
+    precision, _, norm = a.precision.partition("-")  # 'bf16-fp32norm': bf16_norm: fp32 (BatchNorm in FP32)
+    prepare(model, precision, "fp32" if norm == "fp32norm" else load_defaults()["bf16_norm"])  # as gnv2 train
     optimizer = build_optimizer(model, "SGD", lr=0.01, momentum=0.937, weight_decay=5e-4)
     ema = ModelEMA(model)
     times = []
@@ -116,9 +116,9 @@ def main():
     ap.add_argument("--warmup", type=int, default=2)
     ap.add_argument("--rounds", type=int, default=3)
     ap.add_argument("--conv-kernel", default="direct", help="gnv2's conv kernels (default: direct, as gnv2 train)")
-    ap.add_argument("--precisions", nargs="+", default=["fp32", "bf16"], choices=["fp32", "bf16", "bf16-all"],
-                    help="gnv2's step precisions (bf16 only where the CPU has native BF16; bf16-all: BatchNorm in "
-                         "BF16 too, as gnv2 train --bf16-norm bf16)")
+    ap.add_argument("--precisions", nargs="+", default=["fp32", "bf16"], choices=["fp32", "bf16", "bf16-fp32norm"],
+                    help="gnv2's step precisions (bf16 only where the CPU has native BF16; bf16-fp32norm: "
+                         "BatchNorm in FP32, as gnv2 train --bf16-norm fp32)")
     ap.add_argument("--channels-last", default=True, action=argparse.BooleanOptionalAction,
                     help="channels-last batch, as gnv2 train's channels_last: true (default on)")
     ap.add_argument("--precision", default="fp32", help=argparse.SUPPRESS)

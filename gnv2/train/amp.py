@@ -8,12 +8,12 @@ BF16 keeps FP32's exponent range, so the CPU path needs no loss scaling.
 Only the model's forward runs under autocast: its parameters, BatchNorm running statistics and the EMA
 stay FP32 (autocast never changes a tensor in place), and the predictions are cast to FP32 before the
 loss, so the task-aligned assigner, the IoU and DFL terms and the backward's first gradients are FP32.
-Under BF16 the convolutions alone compute in BF16: ``norm_in_fp32`` hands every BatchNorm its input in
-FP32, so normalisation, the activation after it, residual sums and concatenations stay FP32 and the next
-conv takes BF16 again. Measured on synth240 (yolov8n, 20 epochs at 160, 3 seeds, mAP50): all-BF16 autocast
+With ``bf16_norm: fp32`` the convolutions alone compute in BF16: ``norm_in_fp32`` hands every BatchNorm
+its input in FP32, so normalisation, the activation after it, residual sums and concatenations stay FP32
+and the next conv takes BF16 again. It is not the default: it helped yolov8n but not GNV2 (below). Measured on synth240 (yolov8n, 20 epochs at 160, 3 seeds, mAP50): all-BF16 autocast
 0.672 +- 0.024, BF16 convs with FP32 normalisation 0.698 +- 0.006, FP32 0.733 +- 0.005; the casts cost 3-9%
-of a yolov8n step at 160 and 32% of a YOLOv8s step at 320 (Sapphire Rapids, 2 cores), so ``bf16_norm: bf16``
-keeps the all-BF16 path for who wants the fastest step.
+of a yolov8n step at 160 and 23-32% of a YOLOv8s step at 320 (Sapphire Rapids, 2 cores); GNV2 on the demo's
+budget (12 epochs at 128, seeds 0 and 1) reached mAP50 0.424 / 0.418 with it against 0.454 / 0.547 without.
 
 The layout is the other half of a fast CPU step: with ``channels_last: true`` the trainer hands the model a
 channels-last batch on the CPU as well (the weights stay as they are, so state dicts and checkpoints do
@@ -60,8 +60,8 @@ def _norm_input_to_fp32(_module, args):
 
 
 def norm_in_fp32(model, precision: str, bf16_norm: str = "fp32") -> list:
-    """Under 'bf16' with ``bf16_norm: fp32`` (the default), every BatchNorm of ``model`` takes its input in
-    FP32 (see above); the hook handles. ``bf16_norm: bf16`` leaves it to autocast (BF16 maps: a faster step).
+    """Under 'bf16' with ``bf16_norm: fp32``, every BatchNorm of ``model`` takes its input in FP32 (see
+    above); the hook handles. ``bf16_norm: bf16`` (the training default) leaves it to autocast.
 
     A no-op on FP32 inputs, so the EMA's copy and an FP32 forward of the same module are unchanged."""
     if str(bf16_norm).lower() not in ("fp32", "bf16"):

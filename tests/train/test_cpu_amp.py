@@ -196,7 +196,7 @@ def test_forced_bf16_runs_the_forward_in_bf16_and_keeps_bn_loss_assigner_and_ema
     monkeypatch.setattr(loss_module, "task_aligned_assign", recording_assign)
     monkeypatch.setattr(trainer_module, "build_loss", recording_build_loss)
     monkeypatch.setattr(trainer_module.Trainer, "after_train", keep_trainer)
-    run = train("yolov8n", str(tiny_data), out=str(tmp_path), name="bf16", **TINY)
+    run = train("yolov8n", str(tiny_data), out=str(tmp_path), name="bf16", bf16_norm="fp32", **TINY)
 
     assert yaml.safe_load((run / "args.yaml").read_text())["precision"] == "bf16"
     printed = capsys.readouterr()
