@@ -96,6 +96,7 @@ def main():
     from gnv2.models import build_model
     from gnv2.train import keep_freed_memory
     from gnv2.train.amp import prepare
+    from gnv2.utils.defaults import load_defaults
 
     keep_freed_memory()
     autocast = (lambda: torch.autocast("cpu", dtype=torch.bfloat16)) if a.bf16 else contextlib.nullcontext
@@ -109,7 +110,7 @@ def main():
     for name in a.models:
         torch.manual_seed(0)
         model = build_model(name, nc=2).train()
-        prepare(model, "bf16" if a.bf16 else "fp32")  # as the trainer's BF16 path does
+        prepare(model, "bf16" if a.bf16 else "fp32", load_defaults()["bf16_norm"])  # as gnv2 train does
         if a.channels_last:
             model = model.to(memory_format=torch.channels_last)
         flops, runs = {}, []

@@ -10,9 +10,9 @@ stay FP32 (autocast never changes a tensor in place), and the predictions are ca
 loss, so the task-aligned assigner, the IoU and DFL terms and the backward's first gradients are FP32.
 With ``bf16_norm: fp32`` the convolutions alone compute in BF16: ``norm_in_fp32`` hands every BatchNorm
 its input in FP32, so normalisation, the activation after it, residual sums and concatenations stay FP32
-and the next conv takes BF16 again. It is not the default: it helped yolov8n but not GNV2 (below). Measured on synth240 (yolov8n, 20 epochs at 160, 3 seeds, mAP50): all-BF16 autocast
-0.672 +- 0.024, BF16 convs with FP32 normalisation 0.698 +- 0.006, FP32 0.733 +- 0.005; the casts cost 3-9%
-of a yolov8n step at 160 and 23-32% of a YOLOv8s step at 320 (Sapphire Rapids, 2 cores); GNV2 on the demo's
+and the next conv takes BF16 again. It is not the default: it helped yolov8n but not GNV2 (below).
+Measured on synth240 (yolov8n, 20 epochs at 160, 3 seeds, mAP50): all-BF16 autocast 0.672 +- 0.024,
+BF16 convs with FP32 normalisation 0.698 +- 0.006, FP32 0.733 +- 0.005; the casts cost 3-9% of a yolov8n step at 160 and 23-32% of a YOLOv8s step at 320 (Sapphire Rapids, 2 cores); GNV2 on the demo's
 budget (12 epochs at 128, seeds 0 and 1) reached mAP50 0.424 / 0.418 with it against 0.454 / 0.547 without.
 
 The layout is the other half of a fast CPU step: with ``channels_last: true`` the trainer hands the model a
@@ -93,9 +93,9 @@ def grouped_convs_in_fp32(model, precision: str) -> int:
     return len(grouped)
 
 
-def prepare(model, precision: str, bf16_norm: str = "fp32") -> None:
-    """What a training step at ``precision`` needs of the model: under BF16, FP32 BatchNorm (unless
-    ``bf16_norm: bf16``) and FP32 grouped convs; nothing otherwise. Call after the conv kernels are set."""
+def prepare(model, precision: str, bf16_norm: str) -> None:
+    """What a training step at ``precision`` needs of the model: under BF16, FP32 grouped convs and, with
+    ``bf16_norm: fp32``, FP32 BatchNorm; nothing otherwise. Call after the conv kernels are set."""
     norm_in_fp32(model, precision, bf16_norm)
     grouped_convs_in_fp32(model, precision)
 
@@ -109,7 +109,7 @@ def float_predictions(preds):
     return preds.float() if isinstance(preds, torch.Tensor) and preds.is_floating_point() else preds
 
 
-def describe(precision: str, amp: bool, device_type: str, bf16_norm: str = "fp32") -> str:
+def describe(precision: str, amp: bool, device_type: str, bf16_norm: str) -> str:
     """One line for the log: the precision that runs, and why when amp was asked for but is not used."""
     if precision == "bf16":
         return f"precision: bf16 (dense convs bf16; grouped convs fp32; BatchNorm {str(bf16_norm).lower()})"
