@@ -13,7 +13,8 @@ its input in FP32, so normalisation, the activation after it, residual sums and 
 and the next conv takes BF16 again. It is not the default: it helped yolov8n but not GNV2 (below).
 Measured on synth240 (yolov8n, 20 epochs at 160, 3 seeds, mAP50): all-BF16 autocast 0.672 +- 0.024,
 BF16 convs with FP32 normalisation 0.698 +- 0.006, FP32 0.733 +- 0.005; the casts cost 3-9% of a yolov8n step
-at 160 and 23-32% of a YOLOv8s step at 320 (Sapphire Rapids, 2 cores); GNV2 on the demo's budget (12 epochs at 128, seeds 0 and 1) reached mAP50 0.424 / 0.418 with it against 0.454 / 0.547 without.
+at 160 and 23-32% of a YOLOv8s step at 320 (Sapphire Rapids, 2 cores); GNV2 on the demo's budget (12 epochs
+at 128, seeds 0 and 1) reached mAP50 0.424 / 0.418 with it against 0.454 / 0.547 without.
 
 The layout is the other half of a fast CPU step: with ``channels_last: true`` the trainer hands the model a
 channels-last batch on the CPU as well (the weights stay as they are, so state dicts and checkpoints do
