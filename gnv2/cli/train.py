@@ -13,7 +13,7 @@ _MAIN = {
     "device": "cpu, cuda, cuda:0 (default: cuda if available)", "workers": "dataloader workers per rank",
     "seed": "random seed", "out": "folder for run folders (default runs/train)", "name": "run folder name",
     "weights": "start from these weights (gnv2 or YOLOv8-reference .pt): every tensor whose name and shape match",
-    "bf16_norm": "under BF16 autocast, BatchNorm in bf16 (the fastest step) or fp32 (nearer FP32 for yolov8n, not GNV2)",
+    "bf16_norm": "under BF16 autocast, BatchNorm in bf16 (the fastest step) or fp32 (nearer FP32 for yolov8n)",
 }
 
 

@@ -65,9 +65,10 @@ def norm_in_fp32(model, precision: str, bf16_norm: str = "fp32") -> list:
     above); the hook handles. ``bf16_norm: bf16`` (the training default) leaves it to autocast.
 
     A no-op on FP32 inputs, so the EMA's copy and an FP32 forward of the same module are unchanged."""
-    if str(bf16_norm).lower() not in ("fp32", "bf16"):
+    norm = str(bf16_norm).lower()
+    if norm not in ("fp32", "bf16"):
         raise ConfigError(f"bf16_norm: {bf16_norm!r} is not supported; use fp32 or bf16")
-    if precision != "bf16" or str(bf16_norm).lower() == "bf16":
+    if precision != "bf16" or norm == "bf16":
         return []
     norms = (m for m in model.modules() if isinstance(m, torch.nn.modules.batchnorm._BatchNorm))
     return [m.register_forward_pre_hook(_norm_input_to_fp32) for m in norms]
