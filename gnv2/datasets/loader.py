@@ -1,5 +1,6 @@
 """DataLoader assembly: deterministic per-epoch order (single process or DDP), collate to the batch contract."""
 
+import functools
 import os
 
 import cv2
@@ -7,8 +8,10 @@ import numpy as np
 import torch
 from torch.utils.data import DataLoader, DistributedSampler, Sampler, get_worker_info
 
+from gnv2.datasets.batch_pool import BUFFER_KEY, BatchPool, shared_uint8
 from gnv2.datasets.dataset import YoloDataset
 
+PREFETCH = 2  # batches each worker keeps ready (torch's default)
 MEMO_BATCHES = 8  # decoded images a process keeps without the image cache, in batches (see DecodeMemo)
 
 
@@ -54,24 +57,18 @@ class EpochSampler(Sampler):
         return len(self.base)
 
 
-def _batch_tensor(shape):
-    """An empty uint8 tensor; in a worker its storage is shared memory from the start, so handing the
-    batch to the main process copies nothing (torch's own collate does the same)."""
-    if get_worker_info() is None:
-        return torch.empty(shape, dtype=torch.uint8)
-    new_shared = getattr(torch.UntypedStorage, "_new_shared", None)
-    if new_shared is None:  # a torch without it: moving the empty tensor costs one copy of it
-        return torch.empty(shape, dtype=torch.uint8).share_memory_()
-    return torch.empty(0, dtype=torch.uint8).set_(new_shared(int(np.prod(shape)))).view(shape)
-
-
-def collate(items):
+def collate(items, pool: BatchPool = None):
     """Stack items into the batch contract: images uint8 (B,3,S,S) RGB, targets (M,6) [i, cls, xyxy].
 
-    Each BGR HxWx3 image is copied once, straight into its RGB planes of the batch tensor.
+    Each BGR HxWx3 image is copied once, straight into its RGB planes of the batch tensor; in a worker
+    that tensor is shared memory, one of ``pool``'s reused buffers when one is free.
     """
     h, w = items[0]["image"].shape[:2]
-    images = _batch_tensor((len(items), 3, h, w))
+    shape = (len(items), 3, h, w)
+    if pool is not None:
+        images, slot, generation = pool.acquire(shape)
+    else:
+        images, slot = (shared_uint8(shape) if get_worker_info() else torch.empty(shape, dtype=torch.uint8)), -1
     planes = images.numpy()
     for k, it in enumerate(items):
         image = it["image"]
@@ -83,13 +80,29 @@ def collate(items):
     classes = np.concatenate([it["classes"] for it in items]).astype(np.float32)
     boxes = np.concatenate([it["boxes"] for it in items]).reshape(-1, 4).astype(np.float32)
     targets = np.concatenate([index[:, None], classes[:, None], boxes], 1)
-    return {
+    batch = {
         "images": images,
         "targets": torch.from_numpy(targets),
         "paths": [it["path"] for it in items],
         "orig_shapes": [it["orig_shape"] for it in items],
         "ratio_pad": [it["ratio_pad"] for it in items],
     }
+    if slot >= 0:
+        batch[BUFFER_KEY] = (slot, generation)  # taken off again by BatchPool.watch in the main process
+    return batch
+
+
+class PooledDataLoader(DataLoader):
+    """A DataLoader whose workers refill their batch buffers once the main process drops a batch
+    (gnv2.datasets.batch_pool); without a pool, torch's DataLoader unchanged."""
+
+    def __init__(self, *args, pool: BatchPool = None, **kwargs):
+        super().__init__(*args, **kwargs)
+        self.pool = pool
+
+    def __iter__(self):
+        batches = super().__iter__()
+        return batches if self.pool is None else self.pool.watch(batches)
 
 
 def _init_worker(_worker_id):
@@ -116,12 +129,16 @@ def build_dataloader(images, names, imgsz, batch, augment: bool, hyp: dict = Non
         base = DistributedSampler(dataset, num_replicas=world_size, rank=rank, shuffle=shuffle, seed=seed)
     else:
         base = ShuffleSampler(len(dataset), shuffle, seed)
-    return DataLoader(
+    # each worker: the batch the main process holds, PREFETCH queued, the one it builds, one spare
+    pool = BatchPool(workers, PREFETCH + 2) if workers > 0 else None
+    return PooledDataLoader(
         dataset,
+        pool=pool,
         batch_size=batch,
         sampler=EpochSampler(base, dataset),
         num_workers=workers,
-        collate_fn=collate,
+        prefetch_factor=PREFETCH if workers > 0 else None,
+        collate_fn=functools.partial(collate, pool=pool) if pool else collate,
         persistent_workers=workers > 0,
         worker_init_fn=_init_worker if workers > 0 else None,
         generator=torch.Generator().manual_seed(seed),
