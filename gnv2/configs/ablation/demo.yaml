@@ -6,7 +6,9 @@
 name: demo
 title: YOLOv8n against GNV2 on synthetic barn scenes
 baseline: yolov8n
-train: {epochs: 12, imgsz: 128, batch: 8}
+# 20 epochs: mosaic closes for the last 10 (close_mosaic), so at 12 a model saw mosaics for 2 epochs only and
+# GNV2 stopped at mAP50 0.41; at 20 both rows pass 0.5 (0.80 / 0.70 on an AMD EPYC Zen 5, 3.5 min for the grid).
+train: {epochs: 20, imgsz: 128, batch: 8}
 rows:
   - model: yolov8n
   - model: gnv2
