@@ -5,8 +5,15 @@ On a `gnv2 data synth` barn set (people and cows), per seed:
     teacher     yolov8s, trained ``--teacher-epochs`` (longer than the students)
     yolov8n     alone, and distilled from the teacher (--teacher)
     gnv2        alone, and distilled from the teacher
-    yolov8s-p   the teacher pruned to <= --gflops of its GFLOPs (gnv2 prune), each step fine-tuned from it
-    gnv2-p      gnv2 (alone) pruned the same way, its fine-tunes distilled from the teacher
+    yolov8s-p   the teacher pruned to its --gflops ratio of its GFLOPs (gnv2 prune), each step fine-tuned from it
+    gnv2-p      gnv2 (alone) pruned to its ratio the same way, its fine-tunes distilled from the teacher
+
+Each model has its own ratio (--gflops yolov8s=0.5 gnv2=0.3 by default): the cut that brings its latency to
+0.6x, not one figure for both. A one-shot prune of the --quick run's seed-0 weights, timed in OpenVINO at 640
+on an AMD EPYC (Zen 5), gave yolov8s 0.65x / 0.60x / 0.55x its latency at targets 0.6 / 0.5 / 0.45 (0.57x /
+0.45x / 0.40x GFLOPs reached) and GNV2 0.72x / 0.66x / 0.60x at 0.5 / 0.4 / 0.3 (0.45x / 0.40x / 0.27x
+reached): GNV2's depthwise and gating layers shed time more slowly than FLOPs. Fine-tuned (--quick, 3 seeds),
+yolov8s at 0.45 lost 3.9 pt mAP50 (one seed 8 pt), at 0.5 1.3 pt.
 
 Columns: params, GFLOPs (640), latency at --imgsz and at 640 (where the GFLOPs are quoted and where the
 per-layer overhead of a 160 px input no longer hides the FLOPs; --latency-imgsz to choose) on this CPU in
@@ -33,6 +40,7 @@ from pathlib import Path
 from finetune_vs_scratch import gnv2  # one subprocess runner (benchmarks/ is on sys.path)
 
 START = time.time()
+DEFAULT_GFLOPS = {"yolov8s": 0.5, "gnv2": 0.3}  # see the docstring: where each one's latency reaches 0.6x
 
 
 def once(out, name, weights, work):
@@ -55,11 +63,11 @@ def train(model, data, a, out, name, epochs, seed, teacher=None):
     return once(out, name, Path(out) / name / "weights" / "best.pt", lambda: gnv2(*args, log=Path(out) / f"{name}.log"))
 
 
-def prune(weights, data, a, out, name, teacher):
+def prune(weights, data, a, out, name, teacher, ratio):
     def work():
         if (Path(out) / name).exists():
             shutil.rmtree(Path(out) / name)  # a prune killed mid-way is redone (prune would pick name2)
-        gnv2("prune", "--weights", weights, "--data", data, "--gflops", a.gflops, "--steps", a.prune_steps,
+        gnv2("prune", "--weights", weights, "--data", data, "--gflops", ratio, "--steps", a.prune_steps,
              "--epochs", a.epochs // 2 or 1, "--teacher", teacher, "--imgsz", a.imgsz, "--batch", a.batch,
              "--workers", a.workers, "--no-latency", "--out", out, "--name", name, log=Path(out) / f"{name}.log")
 
@@ -112,9 +120,29 @@ def one_seed(data, a, out, seed):
     for model in ("yolov8n", "gnv2"):
         rows[f"{model} alone"] = train(model, data, a, out, f"{model}-s{seed}", a.epochs, seed)
         rows[f"{model} distilled"] = train(model, data, a, out, f"{model}-kd-s{seed}", a.epochs, seed, teacher)
-    rows[f"yolov8s pruned {a.gflops}x + KD"] = prune(teacher, data, a, out, f"yolov8s-p-s{seed}", "parent")
-    rows[f"gnv2 pruned {a.gflops}x + KD"] = prune(rows["gnv2 alone"][0], data, a, out, f"gnv2-p-s{seed}", str(teacher))
+    # yolov8s' fine-tunes learn from its unpruned parent, gnv2's from the teacher
+    for model, parent, kd in (("yolov8s", teacher, "parent"), ("gnv2", rows["gnv2 alone"][0], teacher)):
+        ratio = a.gflops[model]  # the ratio is in the step's name: a rerun at another ratio trains it anew
+        rows[f"{model} pruned {ratio}x + KD"] = prune(parent, data, a, out, f"{model}-p{ratio}-s{seed}", str(kd), ratio)
     return rows
+
+
+def gflops_ratios(values):
+    """``--gflops``: one ratio for both pruned models, or MODEL=RATIO for yolov8s and gnv2 (the defaults stay for
+    a model not named)."""
+    ratios = dict(DEFAULT_GFLOPS)
+    for v in values:
+        model, _, ratio = v.rpartition("=")
+        if model and model not in ratios:
+            raise SystemExit(f"--gflops {v}: the pruned models are {', '.join(ratios)}")
+        try:
+            r = float(ratio)
+        except ValueError:
+            raise SystemExit(f"--gflops {v}: not a ratio") from None
+        if not 0 < r < 1:
+            raise SystemExit(f"--gflops {v}: a ratio of the GFLOPs is between 0 and 1")
+        ratios.update({model: r} if model else dict.fromkeys(ratios, r))
+    return ratios
 
 
 def mean_std(values):
@@ -133,12 +161,15 @@ def main():
     p.add_argument("--teacher-epochs", type=int, default=60)
     p.add_argument("--batch", type=int, default=16)
     p.add_argument("--workers", type=int, default=2)
-    p.add_argument("--gflops", type=float, default=0.6)
+    p.add_argument("--gflops", nargs="+", default=[],
+                   help="GFLOPs ratio of the pruned rows: R for both, or yolov8s=R gnv2=R "
+                        f"(default {' '.join(f'{k}={v}' for k, v in DEFAULT_GFLOPS.items())})")
     p.add_argument("--prune-steps", type=int, default=2)
     p.add_argument("--out", default="runs/compress")
     p.add_argument("--latency-imgsz", type=int, nargs="+",
                    help="sizes to time at (default: --imgsz and 640, the size GFLOPs are quoted at)")
     a = p.parse_args()
+    a.gflops = gflops_ratios(a.gflops)
     if a.quick:
         a.seeds, a.images, a.imgsz, a.batch, a.epochs, a.teacher_epochs = [0, 1, 2], 160, 160, 8, 20, 30
     out = Path(a.out)
@@ -174,8 +205,9 @@ def main():
                           mAP50_95=mean_std([maps[name, i][1] for i in range(len(runs))]),
                           wall_s=mean_std([t for _, t in runs])))
     print(f"CPU: {cpu_model()}; {len(a.seeds)} seed(s); {a.images} synth images at {a.imgsz} px, batch {a.batch}; "
-          f"students {a.epochs} epochs, teacher {a.teacher_epochs}, pruning {a.prune_steps} steps to {a.gflops}x "
-          f"GFLOPs with {a.epochs // 2 or 1} fine-tune epochs each; latency at {', '.join(map(str, sizes))} px: best of "
+          f"students {a.epochs} epochs, teacher {a.teacher_epochs}, pruning {a.prune_steps} steps to "
+          f"{', '.join(f'{k} {v}x' for k, v in a.gflops.items())} GFLOPs with {a.epochs // 2 or 1} fine-tune "
+          f"epochs each; latency at {', '.join(map(str, sizes))} px: best of "
           f"{', '.join(formats)} (batch 1, median of interleaved rounds)")
     lat_head = "".join(f" {'ms @' + str(sz):>12s} {'format':>9s}" for sz in sizes)
     print(f"{'row':32s} {'params':>10s} {'GFLOPs':>7s}{lat_head} {'mAP50':>14s} {'mAP50-95':>14s} {'wall s':>10s}")
