@@ -32,6 +32,12 @@ def shared_uint8(shape):
     return torch.empty(0, dtype=torch.uint8).set_(new_shared(int(np.prod(shape)))).view(shape)
 
 
+def batch_tensor(shape):
+    """An empty uint8 batch tensor: shared memory in a worker (torch would copy it there to send it), plain in
+    the main process."""
+    return shared_uint8(shape) if get_worker_info() is not None else torch.empty(shape, dtype=torch.uint8)
+
+
 class BatchPool:
     """``slots`` reusable shared buffers per worker; made in the main process before the workers start."""
 
@@ -43,10 +49,10 @@ class BatchPool:
 
     def acquire(self, shape):
         """(tensor, slot, generation) to fill: a reused buffer of this worker when one is free, else a fresh
-        shared one (slot -1); in the main process (no worker) a plain tensor."""
+        ``batch_tensor`` (slot -1); in the main process (no worker) always the latter."""
         info = get_worker_info()
         if info is None:
-            return torch.empty(shape, dtype=torch.uint8), -1, 0
+            return batch_tensor(shape), -1, 0
         state = self.state.numpy()
         need = int(np.prod(shape))
         for slot in range(info.id * self.slots, (info.id + 1) * self.slots):
@@ -59,7 +65,7 @@ class BatchPool:
             generation = (os.getpid() << 32) + self._generation
             state[slot] = generation
             return buffer[:need].view(shape), slot, generation
-        return shared_uint8(shape), -1, 0
+        return batch_tensor(shape), -1, 0
 
     def release(self, slot: int, generation: int):
         """Main process: the batch of (slot, generation) is gone, its buffer may be filled again."""

@@ -6,9 +6,9 @@ import os
 import cv2
 import numpy as np
 import torch
-from torch.utils.data import DataLoader, DistributedSampler, Sampler, get_worker_info
+from torch.utils.data import DataLoader, DistributedSampler, Sampler
 
-from gnv2.datasets.batch_pool import BUFFER_KEY, BatchPool, shared_uint8
+from gnv2.datasets.batch_pool import BUFFER_KEY, BatchPool, batch_tensor
 from gnv2.datasets.dataset import YoloDataset
 
 PREFETCH = 2  # batches each worker keeps ready (torch's default)
@@ -65,10 +65,7 @@ def collate(items, pool: BatchPool = None):
     """
     h, w = items[0]["image"].shape[:2]
     shape = (len(items), 3, h, w)
-    if pool is not None:
-        images, slot, generation = pool.acquire(shape)
-    else:
-        images, slot = (shared_uint8(shape) if get_worker_info() else torch.empty(shape, dtype=torch.uint8)), -1
+    images, slot, generation = pool.acquire(shape) if pool is not None else (batch_tensor(shape), -1, 0)
     planes = images.numpy()
     for k, it in enumerate(items):
         image = it["image"]
