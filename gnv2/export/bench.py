@@ -19,7 +19,7 @@ import numpy as np
 import torch
 
 from gnv2.export.images import sample_frames
-from gnv2.runtime.backends import cpu_threads, deploy_copy, make_session
+from gnv2.runtime.backends import cpu_threads, deploy_copy, make_session, torch_frame
 from gnv2.runtime.detector import preprocess
 from gnv2.runtime.formats import BENCH_FORMATS, FORMATS, get_format, open_file
 from gnv2.runtime.loader import load_model
@@ -55,7 +55,7 @@ class TorchRunner:
 
     def __call__(self, x):
         with torch.no_grad():
-            self.model(x)
+            self.model(torch_frame(x))  # the layout TorchBackend runs (channels-last)
 
 
 class OnnxRunner:

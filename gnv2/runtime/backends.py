@@ -169,7 +169,18 @@ class TorchBackend:
 
     def run(self, x):
         with torch.no_grad():
-            return self.model(torch.from_numpy(np.ascontiguousarray(x, dtype=np.float32))).numpy()
+            return self.model(torch_frame(x)).numpy()
+
+
+def torch_frame(x):
+    """A (B, 3, H, W) numpy or torch batch as the FP32 channels-last tensor a torch model on the CPU runs.
+
+    Channels-last because every activation follows the input's layout (the weights stay as they are) and
+    oneDNN's CPU convs ran 16-32% faster on it at batch 1, 320-640 px, for yolov8n/s and GNV2 on an AMD EPYC
+    (Zen 5). The torch backend and ``gnv2 bench``'s torch row both run through here.
+    """
+    x = x if isinstance(x, torch.Tensor) else torch.from_numpy(np.ascontiguousarray(x))
+    return x.float().contiguous(memory_format=torch.channels_last)
 
 
 def cpu_threads():

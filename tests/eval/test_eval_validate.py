@@ -89,3 +89,40 @@ def test_perturbed_predictions_agree_with_cocoeval(coco_val, tmp_path):
     ev.summarize()
     assert 0.2 < m.map < 0.9  # a non-trivial case
     assert abs(m.map - ev.stats[0]) <= 0.002 and abs(m.map50 - ev.stats[1]) <= 0.002
+
+
+class ModulePredictor(torch.nn.Module):
+    """A torch model stand-in: replays the scripted outputs and records the layout of every batch it gets."""
+
+    def __init__(self, scripted):
+        super().__init__()
+        self.scripted, self.layouts = scripted, []
+        self.dummy = torch.nn.Parameter(torch.zeros(1))  # on the CPU: where evaluate() looks for the device
+
+    def forward(self, x):
+        self.layouts.append((x.is_contiguous(memory_format=torch.channels_last), x.is_contiguous()))
+        return self.scripted(x)
+
+
+def test_a_torch_model_on_the_cpu_gets_channels_last_batches_and_the_same_scores(coco_val):
+    cfg, loader, batches = coco_val
+    kw = dict(conf=0.001, iou=0.7, max_det=100, progress=False)
+    plain = evaluate(ScriptedPredictor(batches, cfg["nc"], jitter=0.08, false_positives=True), loader,
+                     cfg["names"], **kw)
+    module = ModulePredictor(ScriptedPredictor(batches, cfg["nc"], jitter=0.08, false_positives=True))
+    m = evaluate(module, loader, cfg["names"], **kw)
+    assert module.layouts and all(cl and not nchw for cl, nchw in module.layouts)
+    assert m.map50 == plain.map50 and m.map == plain.map
+
+
+def test_a_real_model_scores_the_same_in_either_layout():
+    """The layout is a speed choice only: a yolov8n's decoded outputs agree to float rounding."""
+    from gnv2.models import build_model
+
+    torch.manual_seed(0)
+    model = build_model("yolov8n", nc=2).eval()
+    x = torch.rand(2, 3, 128, 128)
+    with torch.no_grad():
+        a = model(x)[0]
+        b = model(x.contiguous(memory_format=torch.channels_last))[0]
+    assert torch.allclose(a, b, rtol=1e-4, atol=1e-3)

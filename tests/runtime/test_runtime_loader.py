@@ -52,3 +52,22 @@ def test_backends_and_predictors_report_the_checkpoints_size_and_names(trained_p
         open_backend(tmp_path / "model.tflite")
     with pytest.raises(UserError, match=r"expected a \.pt, \.onnx or OpenVINO \.xml"):
         open_predictor(tmp_path / "model.engine", "cpu")
+
+
+def test_the_torch_backend_runs_channels_last_with_the_models_outputs(trained_pt):
+    """A speed choice only: the backend hands its model a channels-last batch, and the outputs are the
+    model's own to float rounding."""
+    import numpy as np
+
+    path, model = trained_pt
+    backend = open_backend(path)
+    layouts = []
+    backend.model.register_forward_pre_hook(
+        lambda _m, args: layouts.append(args[0].is_contiguous(memory_format=torch.channels_last)))
+    x = np.random.default_rng(0).random((1, 3, 96, 96), dtype=np.float32)
+    out = backend.run(x)
+    with torch.no_grad():
+        ref = model.eval()(torch.from_numpy(x))
+    ref = (ref[0] if isinstance(ref, (list, tuple)) else ref).numpy()
+    assert layouts == [True]
+    assert out.shape == ref.shape and np.allclose(out, ref, rtol=1e-4, atol=1e-3)
