@@ -90,7 +90,14 @@ def test_end2end_false_decodes_one_to_many_with_nms(source, frame, one_to_many_f
     assert 0 < len(want) < len(topk)  # NMS leaves fewer boxes than the one-to-one top-k
     det = Detector(out, conf=CONF, iou=IOU, max_det=MAX_DET)  # the fused deploy copy keeps the one-to-many branch
     assert det.end2end is False and det.imgsz == 128
-    assert_same(det.postprocess(det.backend.run(x.numpy()), 1)[0], want)
+    ran = det.backend.run(x.numpy())
+    # the backend runs the one-to-many branch (the branches differ by > 0.01, checked above) ...
+    torch.testing.assert_close(torch.from_numpy(ran), one2many, atol=1e-5, rtol=1e-5)
+    # ... and the Detector decodes it by NMS. Compared on the backend's own output: NMS over this random
+    # head's 336 overlapping boxes is chaotic (outputs moved by a relative 1e-7 keep 52-59 boxes, not 64),
+    # so a deploy copy's other rounding (fused BN, channels-last) must not decide the test
+    assert_same(det.postprocess(ran, 1)[0], postprocess(torch.from_numpy(ran), conf=CONF, iou=IOU,
+                                                        max_det=MAX_DET, end2end=False)[0])
     _, _, size, end2end = open_predictor(out, "cpu")  # what validate decodes with
     assert (size, end2end) == (128, False)
     decoded, maps = PredictWithMaps(loaded.model)(x)  # training's validation: same branch, dual loss for both
