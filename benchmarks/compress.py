@@ -13,16 +13,21 @@ Each model has its own ratio (--gflops yolov8s=0.5 gnv2=0.3 by default): the cut
 on an AMD EPYC (Zen 5), gave yolov8s 0.65x / 0.60x / 0.55x its latency at targets 0.6 / 0.5 / 0.45 (0.57x /
 0.45x / 0.40x GFLOPs reached) and GNV2 0.72x / 0.66x / 0.60x at 0.5 / 0.4 / 0.3 (0.45x / 0.40x / 0.27x
 reached): GNV2's depthwise and gating layers shed time more slowly than FLOPs. Fine-tuned (--quick, 3 seeds),
-yolov8s at 0.45 lost 3.9 pt mAP50 (one seed 8 pt), at 0.5 1.3 pt.
+yolov8s at 0.45 lost 3.9 pt mAP50 (one seed 8 pt), at 0.5 1.3 pt, scored on the 32-image val split before the
+held-out set below (on the held-out set the 0.5 row is 2.6 pt above its teacher).
 
 Columns: params, GFLOPs (640), latency at --imgsz and at 640 (where the GFLOPs are quoted and where the
 per-layer overhead of a 160 px input no longer hides the FLOPs; --latency-imgsz to choose) on this CPU in
 ONNX Runtime FP32 and (with the openvino
 extra) OpenVINO at the precision its deploy card picks for this CPU (BF16 with AMX/AVX-512-BF16), all rows
 timed round-robin in one process after every run (the report's timer, gnv2.export.bench.onnx_latency), the
-best of the two named per row; mAP50 / mAP50-95 of each row's final weights on the val split scored by
-pycocotools (COCOeval on the predictions ``gnv2 val --save-json`` writes); wall seconds of each step (a pruned
-row: pruning and its fine-tunes); mean +- std over the seeds.
+best of the two named per row; mAP50 / mAP50-95 of each row's final weights scored by pycocotools (COCOeval
+on the predictions ``gnv2 val --save-json`` writes) on a held-out synth set of its own (``--test-images``,
+another generator seed: no training run sees it; the training set's small val split only picks each run's
+best epoch); wall seconds of each step (a pruned row: pruning and its fine-tunes); mean +- std over the seeds.
+The held-out set is there because the --quick set's val split is 32 images: on it one row's seeds spread by
+2.4-5.0 pt mAP50, more than the effects the targets ask about, so the scores mixed the noise of a tiny test
+set into the seeds' spread.
 
     python benchmarks/compress.py --quick          # 3 seeds on a budget that fits 60 min on 2 cores
     python benchmarks/compress.py --seeds 0 1 2 --epochs 30 --teacher-epochs 60 --imgsz 320
@@ -74,8 +79,17 @@ def prune(weights, data, a, out, name, teacher, ratio):
     return once(out, name, Path(out) / name / "pruned.pt", work)
 
 
+def heldout_set(folder, n, imgsz):
+    """A synth set no run trains on (generator seed 1 draws other scenes than the training set's seed 0), made
+    once; its val split, 90% of its ``n`` images, is what gets scored."""
+    folder = Path(folder)
+    if not (folder / "data.yaml").is_file():
+        gnv2("data", "synth", "--out", folder, "--n", n, "--imgsz", imgsz, "--seed", 1, "--val-fraction", 0.9)
+    return folder
+
+
 def coco_map(weights, data, folder):
-    """(mAP50, mAP50-95) of ``weights`` on the val split, scored by pycocotools' COCOeval."""
+    """(mAP50, mAP50-95) of ``weights`` on the val split of ``data``, scored by pycocotools' COCOeval."""
     import contextlib
     import io
 
@@ -156,6 +170,8 @@ def main():
                         "per step (within 60 min on 2 cores; at 10 student epochs they had not begun to learn)")
     p.add_argument("--seeds", type=int, nargs="+", default=[0, 1, 2])
     p.add_argument("--images", type=int, default=600)
+    p.add_argument("--test-images", type=int, default=400,
+                   help="size of the held-out set the table's mAP is scored on (90%% of it; default 400)")
     p.add_argument("--imgsz", type=int, default=320)
     p.add_argument("--epochs", type=int, default=30)
     p.add_argument("--teacher-epochs", type=int, default=60)
@@ -177,13 +193,14 @@ def main():
     data = out / "synth"
     if not (data / "data.yaml").is_file():
         gnv2("data", "synth", "--out", data, "--n", a.images, "--imgsz", a.imgsz, "--seed", 0)
+    test = heldout_set(out / "synth-test", a.test_images, a.imgsz)
     per_seed = [one_seed(data / "data.yaml", a, out, seed) for seed in a.seeds]
 
     from gnv2.export.bench import cpu_model
     from gnv2.models.io import load_weights
     from gnv2.models.profile import count_gflops, count_params
 
-    maps = {(name, i): coco_map(w, data / "data.yaml", out / "coco" / f"{name.replace(' ', '_')}-s{i}")
+    maps = {(name, i): coco_map(w, test / "data.yaml", out / "coco" / f"{name.replace(' ', '_')}-s{i}")
             for i, rows in enumerate(per_seed) for name, (w, _) in rows.items()}
     sizes = list(dict.fromkeys(a.latency_imgsz or [a.imgsz, 640]))
     timed = {}
@@ -204,7 +221,8 @@ def main():
                           mAP50=mean_std([maps[name, i][0] for i in range(len(runs))]),
                           mAP50_95=mean_std([maps[name, i][1] for i in range(len(runs))]),
                           wall_s=mean_std([t for _, t in runs])))
-    print(f"CPU: {cpu_model()}; {len(a.seeds)} seed(s); {a.images} synth images at {a.imgsz} px, batch {a.batch}; "
+    print(f"CPU: {cpu_model()}; {len(a.seeds)} seed(s); {a.images} synth images at {a.imgsz} px, batch {a.batch}, "
+          f"scored on {len(list((test / 'images' / 'val').iterdir()))} held-out ones; "
           f"students {a.epochs} epochs, teacher {a.teacher_epochs}, pruning {a.prune_steps} steps to "
           f"{', '.join(f'{k} {v}x' for k, v in a.gflops.items())} GFLOPs with {a.epochs // 2 or 1} fine-tune "
           f"epochs each; latency at {', '.join(map(str, sizes))} px: best of "
