@@ -63,6 +63,7 @@ def worker(a):
     from gnv2.train.kernel_choice import apply_kernels, kernel_set
     from gnv2.train.loss import build_loss
     from gnv2.train.optim import build_optimizer
+    from gnv2.train.wide_batchnorm import use_wide_batchnorm
     from gnv2.utils.defaults import load_defaults
 
     torch.manual_seed(0)
@@ -73,6 +74,8 @@ def worker(a):
         images = images.contiguous(memory_format=torch.channels_last)
     choice = kernel_set(a.conv_kernel, "cpu")
     apply_kernels(model, choice)
+    if not a.stock_batchnorm:
+        use_wide_batchnorm(model)  # as gnv2 train
     precision, _, norm = a.precision.partition("-")  # 'bf16-fp32norm': bf16_norm: fp32 (BatchNorm in FP32)
     prepare(model, precision, "fp32" if norm == "fp32norm" else load_defaults()["bf16_norm"])  # as gnv2 train
     optimizer = build_optimizer(model, "SGD", lr=0.01, momentum=0.937, weight_decay=5e-4)
@@ -121,6 +124,9 @@ def main():
                          "BatchNorm in FP32, as gnv2 train --bf16-norm fp32)")
     ap.add_argument("--channels-last", default=True, action=argparse.BooleanOptionalAction,
                     help="channels-last batch, as gnv2 train's channels_last: true (default on)")
+    ap.add_argument("--stock-batchnorm", action="store_true",
+                    help="also time each precision with PyTorch's own BatchNorm kernels ('stock-bn' rows: the step "
+                         "before gnv2.train.wide_batchnorm), in the same rounds")
     ap.add_argument("--precision", default="fp32", help=argparse.SUPPRESS)
     ap.add_argument("--worker", action="store_true", help=argparse.SUPPRESS)
     ap.add_argument("--model", help=argparse.SUPPRESS)
@@ -138,19 +144,21 @@ def main():
     seconds = {}
     for r in range(a.rounds):
         for model in a.models:
-            jobs = [(f"gnv2 {p}", [sys.executable, __file__, "--worker", "--model", model, "--precision", p,
-                                   "--conv-kernel", a.conv_kernel] + layout + common) for p in precisions]
+            jobs = [(f"gnv2 {p}{' stock-bn' if stock else ''}",
+                     [sys.executable, __file__, "--worker", "--model", model, "--precision", p, "--conv-kernel",
+                      a.conv_kernel] + layout + common + (["--stock-batchnorm"] if stock else []))
+                    for p in precisions for stock in ((False, True) if a.stock_batchnorm else (False,))]
             if a.reference and model in REFERENCE_MODELS:
                 jobs.append(("reference", ["bash", a.reference, "train-step", "--model", model] + common))
             for impl, cmd in (jobs if r % 2 == 0 else jobs[::-1]):  # alternate who goes first
                 res = run_json(cmd)
                 seconds.setdefault((model, impl), []).append(res["s_per_step"])
                 extra = f" (conv_kernel {res['conv_kernel']})" if impl != "reference" else ""
-                print(f"round {r + 1}: {model:>8} {impl:>9} {res['s_per_step']:.3f} s/step{extra}", flush=True)
+                print(f"round {r + 1}: {model:>8} {impl:>18} {res['s_per_step']:.3f} s/step{extra}", flush=True)
     med = {key: statistics.median(ts) for key, ts in seconds.items()}
-    print(f"\n{'model':>8} {'impl':>9} {'median s/step':>13} {'img/s':>6}  rounds")
+    print(f"\n{'model':>8} {'impl':>18} {'median s/step':>13} {'img/s':>6}  rounds")
     for (model, impl), ts in seconds.items():
-        print(f"{model:>8} {impl:>9} {med[(model, impl)]:13.3f} {a.batch / med[(model, impl)]:6.2f}  "
+        print(f"{model:>8} {impl:>18} {med[(model, impl)]:13.3f} {a.batch / med[(model, impl)]:6.2f}  "
               f"{', '.join(f'{t:.3f}' for t in ts)}")
     print()
     for model in a.models:
@@ -167,6 +175,10 @@ def main():
         for model in a.models:
             gain = med[(model, "gnv2 fp32")] / med[(model, f"gnv2 {p}")]
             print(f"{model}: {p.upper()} gain = {gain:.2f}x (FP32 s/step / {p.upper()} s/step; target >= 1.5)")
+    for (model, impl), t in med.items():
+        if impl.endswith(" stock-bn"):
+            print(f"{model}: {impl.split()[1]} step with gnv2's wide-view BatchNorm = {med[(model, impl[:-9])] / t:.2f}x "
+                  "the step with PyTorch's stock BatchNorm")
     print(f"CPU: {cpu_model()}")
     return 0
 

@@ -34,6 +34,7 @@ from gnv2.train.ema import ModelEMA, unwrap
 from gnv2.train.distill import build_distiller
 from gnv2.train.loss import build_loss
 from gnv2.train.kernel_choice import apply_kernels, describe, kernel_set
+from gnv2.train.wide_batchnorm import describe_wide, use_wide_batchnorm
 from gnv2.train.optim import (accumulation_steps, apply_warmup, auto_recipe, build_optimizer, build_scheduler,
                               lr_lambda, scaled_weight_decay, warmup_iters)
 from gnv2.train.records import LOSS_NAMES, RunFolder, epoch_row, next_run_dir
@@ -144,11 +145,13 @@ class Trainer:
         self.cfg.update(chosen)
         self.cfg["conv_kernel"] = kernel_set(self.cfg["conv_kernel"], self.device.type)
         counts = apply_kernels(model, self.cfg["conv_kernel"])
+        wide_norms = use_wide_batchnorm(model)  # a layout fact of each map, not a choice (gnv2.train.wide_batchnorm)
         self.precision = train_precision(self.cfg["amp"], self.device.type)  # gnv2.train.amp: a CPU fact
         if self.dist.is_main:
             if reason:
                 tqdm.write(f"optimizer auto: {reason}")
             tqdm.write(describe(self.cfg["conv_kernel"], counts))
+            tqdm.write(describe_wide(wide_norms, self.device.type))
             tqdm.write(describe_precision(self.precision, self.cfg["amp"], self.device.type, self.cfg["bf16_norm"]))
 
     def _open_run_folder(self, resumed):

@@ -1,0 +1,143 @@
+"""Training BatchNorm for channels-last CPU maps, run as BatchNorm of a wider view: same maths, a fast kernel.
+
+PyTorch's CPU BatchNorm for channels-last maps is fast when the channel count fills AVX-512 vectors
+(a multiple of 16 floats) and several times slower otherwise: on an AMD EPYC (Zen 5), 2 threads, an
+8x36x80x80 map took 0.86 ms forward and 1.36 ms backward against 0.36 / 0.45 ms for 8x48x80x80, and
+8x24x160x160 3.0 / 6.7 ms. GhostNetV2's backbone is full of such widths (8, 12, 24, 36, 60, 92, 100, 120,
+...), so its BatchNorms cost more than its convolutions.
+
+A channels-last (N, C, H, W) map is an (N, H, W, C) array in memory, which is also the (N, H, W/g, g*C)
+array of a map with g*C channels (g neighbouring pixels side by side): a free view. With
+``g = 16 / gcd(C, 16)`` the wide view has a multiple of 16 channels. The statistics of each true channel
+are those of its g copies combined (the same count each: mean of the means, law of total variance), and
+the normalisation and the gradients are per-channel affine maps of x and dy, which the kernels' inference
+forms (``training=False``: no reduction over the batch) compute on the wide view at full speed:
+
+- forward: per-copy mean and variance (the training kernel on the wide view), combined; then the output
+  as inference BatchNorm with the combined statistics; the running statistics updated as
+  ``nn.BatchNorm2d`` does (momentum, unbiased variance, ``num_batches_tracked``).
+- backward: the inference backward with the same statistics gives ``dy * w * invstd`` and the per-copy
+  sums of ``dy`` and ``dy * xhat`` (the bias and weight gradients, combined); the training gradient is
+  that plus ``k1 * x + k0`` per channel, the terms the batch statistics add.
+
+Outputs and gradients equal ``F.batch_norm``'s to float rounding (the sums run in another order;
+``tests/train/test_wide_batchnorm.py`` states the bound); parameters, buffers and state_dict are the
+module's own. The choice is a pure function of the map's shape and layout, never a timing.
+"""
+
+import math
+
+import torch
+from torch import nn
+
+LANES = 16  # FP32 lanes of an AVX-512 vector; on AVX2 (8 lanes) a multiple of 16 is a multiple of 8 as well
+
+
+def widen_factor(channels: int) -> int:
+    """How many neighbouring pixels to lay side by side so that ``channels`` copies fill whole vectors."""
+    return LANES // math.gcd(int(channels), LANES)
+
+
+def _wide(x, g):
+    n, c, h, w = x.shape
+    return x.permute(0, 2, 3, 1).reshape(n, h, w // g, c * g).permute(0, 3, 1, 2)
+
+
+def _narrow(y, c):
+    n, cg, h, wg = y.shape
+    return y.permute(0, 2, 3, 1).reshape(n, h, wg * (cg // c), c).permute(0, 3, 1, 2)
+
+
+def _channels_last(t):
+    return t.contiguous(memory_format=torch.channels_last)
+
+
+def wide_stats(x, g, eps):
+    """(mean, var + eps) per channel of ``x``, from the training kernel's per-copy statistics of its wide view."""
+    c = x.shape[1]
+    _, mean_p, invstd_p = torch.native_batch_norm(_wide(x, g), None, None, None, None, True, 0.0, eps)
+    mean_p, var_eps_p = mean_p.view(g, c), invstd_p.pow(-2).view(g, c)
+    mean = mean_p.mean(0)
+    return mean, var_eps_p.mean(0) + (mean_p - mean).pow(2).mean(0)
+
+
+class _WideBatchNorm(torch.autograd.Function):
+    @staticmethod
+    def forward(ctx, x, weight, bias, mean, var_eps, eps, g):
+        c = x.shape[1]
+        w, b, m, v = torch.stack((weight, bias, mean, var_eps - eps)).repeat(1, g).unbind(0)  # one repeat: tiled
+        y = torch.native_batch_norm(_wide(x, g), w, b, m, v, False, 0.0, eps)[0]
+        ctx.save_for_backward(x, weight, mean, var_eps)
+        ctx.eps, ctx.g = eps, g
+        return _narrow(_channels_last(y), c)
+
+    @staticmethod
+    def backward(ctx, dy):
+        x, weight, mean, var_eps = ctx.saved_tensors
+        g, c = ctx.g, x.shape[1]
+        count = x.numel() // c
+        xw, dyw = _wide(x, g), _wide(_channels_last(dy), g)
+        w, m, v = torch.stack((weight, mean, var_eps - ctx.eps)).repeat(1, g).unbind(0)
+        _, dw_p, db_p = torch.ops.aten.native_batch_norm_backward(  # the per-copy sums only: one read of dy and x
+            dyw, xw, w, m, v, None, None, False, ctx.eps, [False, True, True])
+        dw, db = dw_p.view(g, c).sum(0), db_p.view(g, c).sum(0)
+        invstd = var_eps.rsqrt()
+        a = weight * invstd
+        k1 = a * invstd * dw / -count
+        k0 = a * db / -count - k1 * mean
+        a, k1, k0 = torch.stack((a, k1, k0)).repeat(1, g).view(3, 1, -1, 1, 1).unbind(0)
+        grad_x = torch.addcmul(k0, dyw, a)  # a * dy + k0, then + k1 * x: two passes over the map
+        grad_x = _channels_last(grad_x).addcmul_(xw, k1)
+        return _narrow(grad_x, c), dw, db, None, None, None, None
+
+
+def wide_eligible(bn: nn.BatchNorm2d, x: torch.Tensor) -> bool:
+    """Training-mode FP32 channels-last CPU map whose width the wide view divides, with affine running stats."""
+    if not (bn.training and bn.affine and bn.track_running_stats and x.device.type == "cpu"
+            and x.dtype == torch.float32 and x.dim() == 4):
+        return False
+    n, c, h, w = x.shape
+    g = widen_factor(c)
+    return (g > 1 and w % g == 0 and x.is_contiguous(memory_format=torch.channels_last)
+            and not x.is_contiguous() and n * h * w > 1)
+
+
+class WideBatchNorm2d(nn.BatchNorm2d):
+    """``nn.BatchNorm2d`` (same parameters, buffers and state_dict) whose channels-last CPU training forward
+    normalises through the wide view; anything else runs the stock forward."""
+
+    def forward(self, x):
+        if not wide_eligible(self, x):
+            return super().forward(x)
+        self.num_batches_tracked.add_(1)
+        momentum = 1.0 / float(self.num_batches_tracked) if self.momentum is None else self.momentum
+        g = widen_factor(x.shape[1])
+        with torch.no_grad():
+            mean, var_eps = wide_stats(x.detach(), g, self.eps)
+            count = x.numel() // x.shape[1]
+            self.running_mean.mul_(1 - momentum).add_(mean, alpha=momentum)
+            self.running_var.mul_(1 - momentum).add_((var_eps - self.eps) * (count / max(count - 1, 1)),
+                                                     alpha=momentum)
+        return _WideBatchNorm.apply(x, self.weight, self.bias, mean, var_eps, self.eps, g)
+
+
+def use_wide_batchnorm(model: nn.Module) -> int:
+    """Switch every plain ``nn.BatchNorm2d`` of ``model`` to ``WideBatchNorm2d`` in place; returns how many.
+
+    Only the class changes (parameters, buffers, optimizer state, state_dict keys, hooks untouched); a
+    SyncBatchNorm is left alone. Call it before wrapping the model in DDP.
+    """
+    n = 0
+    for module in model.modules():
+        if type(module) is nn.BatchNorm2d:
+            module.__class__ = WideBatchNorm2d
+            n += 1
+    return n
+
+
+def describe_wide(count: int, device_type: str) -> str:
+    """One line for the log: how many BatchNorms take the wide view, and where it applies."""
+    if device_type != "cpu" or not count:
+        return "batchnorm: stock kernels"
+    return (f"batchnorm: wide view for channels-last CPU maps whose width is not a multiple of {LANES} "
+            f"({count} BatchNorm2d; stock kernel elsewhere)")

@@ -1,0 +1,130 @@
+"""The wide-view training BatchNorm equals PyTorch's: outputs, every gradient and the running statistics
+within float rounding (the stated bound), with the module's own parameters, buffers and state_dict."""
+
+import copy
+
+import pytest
+import torch
+from torch import nn
+
+from gnv2.models.ghostnetv2 import GhostBottleneckV2
+from gnv2.train.wide_batchnorm import WideBatchNorm2d, describe_wide, use_wide_batchnorm, wide_eligible, widen_factor
+
+# Stated bound: max |difference| / max |reference| per tensor. The sums run in another order (per copy,
+# then combined), which moves FP32 results by a few 1e-6 relative on these maps; 5e-5 leaves room for
+# other CPUs' reduction orders while a wrong formula (a missing term is O(1)) fails by orders of magnitude.
+REL = 5e-5
+
+
+def channels_last(t):
+    return t.contiguous(memory_format=torch.channels_last)
+
+
+def stock_and_wide(c, momentum=0.03):
+    torch.manual_seed(c)
+    stock = nn.BatchNorm2d(c, eps=1e-3, momentum=momentum)
+    stock.weight.data.uniform_(0.5, 1.5)
+    stock.bias.data.uniform_(-1.0, 1.0)
+    stock.running_mean.uniform_(-0.2, 0.2)
+    wide = copy.deepcopy(stock)
+    assert use_wide_batchnorm(wide) == 1 and type(wide) is WideBatchNorm2d
+    return stock, wide
+
+
+def step(bn, x, dy, steps=2):
+    """Two training steps (running statistics updated twice); outputs and gradients of the last."""
+    for _ in range(steps):
+        bn.zero_grad(set_to_none=True)
+        xi = x.clone().requires_grad_(True)
+        y = bn(xi)
+        y.backward(dy)
+    return {"y": y, "dx": xi.grad, "dw": bn.weight.grad, "db": bn.bias.grad, "running_mean": bn.running_mean,
+            "running_var": bn.running_var}
+
+
+def assert_close_rel(got, want, name, scale=0.0):
+    """|got - want| <= REL * max(|want|, scale): ``scale`` for tensors whose exact value is ~0 (the bias of a
+    BatchNorm that another BatchNorm follows gets only rounding noise as its gradient)."""
+    err = float((got - want).detach().abs().max() / max(float(want.detach().abs().max()), scale))
+    assert err <= REL, f"{name}: relative error {err:.2e} > {REL:.0e}"
+
+
+@pytest.mark.parametrize("c, hw", [(8, (16, 32)), (12, (8, 8)), (24, (10, 16)), (36, (4, 12)), (60, (6, 8)),
+                                   (92, (3, 4))])
+@pytest.mark.parametrize("momentum", [0.03, None])
+def test_wide_batchnorm_equals_stock(c, hw, momentum):
+    stock, wide = stock_and_wide(c, momentum)
+    x = channels_last(torch.randn(4, c, *hw) * 3 + 1.5)
+    assert wide_eligible(wide, x) and widen_factor(c) > 1
+    dy = channels_last(torch.randn_like(x))
+    want, got = step(stock, x, dy), step(wide, x, dy)
+    for key in want:
+        assert_close_rel(got[key], want[key], key)
+    assert got["y"].is_contiguous(memory_format=torch.channels_last)
+    assert got["dx"].is_contiguous(memory_format=torch.channels_last)
+    assert int(wide.num_batches_tracked) == int(stock.num_batches_tracked) == 2
+    assert wide.state_dict().keys() == stock.state_dict().keys()
+
+
+def test_gradient_through_the_statistics_is_there():
+    """Not just dy * w * invstd: the batch statistics' terms (k1 x + k0) are what make the rows sum to zero."""
+    _, wide = stock_and_wide(24)
+    x = channels_last(torch.randn(2, 24, 8, 8))
+    got = step(wide, x, channels_last(torch.randn_like(x)), steps=1)
+    # d/dx of a training BatchNorm is orthogonal to constants per channel: sum over (N, H, W) of dx is zero
+    per_channel = got["dx"].sum((0, 2, 3)).abs().max()
+    assert float(per_channel) < 1e-4 * float(got["dx"].abs().sum())
+
+
+def test_other_maps_take_the_stock_kernel_bit_for_bit():
+    stock, wide = stock_and_wide(24)
+    cases = [torch.randn(2, 24, 8, 8),  # NCHW
+             channels_last(torch.randn(2, 24, 8, 7)),  # width not divisible by the widening factor (2)
+             channels_last(torch.randn(2, 24, 8, 8)).double()]  # not FP32
+    for x in cases:
+        assert not wide_eligible(wide, x)
+    stock16, wide16 = stock_and_wide(32)
+    x16 = channels_last(torch.randn(2, 32, 8, 8))
+    assert widen_factor(32) == 1 and not wide_eligible(wide16, x16)  # already fills whole vectors
+    wide.eval(), stock.eval()
+    x = channels_last(torch.randn(2, 24, 8, 8))
+    assert not wide_eligible(wide, x)  # inference: the stock kernel
+    assert torch.equal(wide(x), stock(x))
+    wide.train(), stock.train()
+    x = torch.randn(2, 24, 8, 8, dtype=torch.float64)
+    assert torch.equal(wide.double()(x), stock.double()(x))
+
+
+def test_switch_keeps_parameters_state_dict_and_sync_batchnorm():
+    block = GhostBottleneckV2(16, 36, 24, k=3, s=2, dfc=True)
+    before = {k: v.clone() for k, v in block.state_dict().items()}
+    params = [id(p) for p in block.parameters()]
+    n = sum(type(m) is nn.BatchNorm2d for m in block.modules())
+    assert use_wide_batchnorm(block) == n > 0
+    assert [id(p) for p in block.parameters()] == params
+    assert block.state_dict().keys() == before.keys()
+    assert all(torch.equal(block.state_dict()[k], v) for k, v in before.items())
+    sync = nn.Sequential(nn.SyncBatchNorm(8))
+    assert use_wide_batchnorm(sync) == 0 and type(sync[0]) is nn.SyncBatchNorm
+    assert "36" not in describe_wide(n, "cpu") and str(n) in describe_wide(n, "cpu")
+    assert describe_wide(n, "cuda") == "batchnorm: stock kernels"
+
+
+def test_ghost_bottleneck_trains_the_same():
+    """A GhostNetV2 bottleneck (widths 36 and 18: both widened) forward and backward, stock against wide."""
+    torch.manual_seed(0)
+    stock = GhostBottleneckV2(16, 36, 24, k=3, s=2, dfc=True).train()
+    wide = copy.deepcopy(stock)
+    use_wide_batchnorm(wide)
+    x = channels_last(torch.randn(2, 16, 16, 16))
+    outs = []
+    for m in (stock, wide):
+        y = m(x)
+        (y * y).sum().backward()
+        outs.append((y, [p.grad for p in m.parameters()], [b for b in m.buffers()]))
+    assert_close_rel(outs[1][0], outs[0][0], "output")
+    scale = float(torch.stack([g.abs().max() for g in outs[0][1]]).median())  # the block's gradient scale
+    for (name, _), g1, g0 in zip(stock.named_parameters(), outs[1][1], outs[0][1]):
+        assert_close_rel(g1, g0, f"{name} gradient", scale)
+    for b1, b0 in zip(outs[1][2], outs[0][2]):
+        assert torch.equal(b1, b0) if not b0.is_floating_point() else torch.allclose(b1, b0, rtol=REL, atol=1e-6)
