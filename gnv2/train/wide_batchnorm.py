@@ -20,7 +20,9 @@ forms (``training=False``: no reduction over the batch) compute on the wide view
   sums of ``dy`` and ``dy * xhat`` (the bias and weight gradients, combined); the training gradient is
   that plus ``k1 * x + k0`` per channel, the terms the batch statistics add.
 
-Outputs and gradients equal ``F.batch_norm``'s to float rounding (the sums run in another order;
+A BF16 map (what a dense conv hands BatchNorm under autocast) is normalised the same way with FP32
+statistics, FP32 parameter gradients and FP32 arithmetic for the input gradient, rounded to BF16 once at
+the end, as the stock kernel rounds its output. Outputs and gradients equal ``F.batch_norm``'s to float rounding (the sums run in another order;
 ``tests/train/test_wide_batchnorm.py`` states the bound); parameters, buffers and state_dict are the
 module's own. The choice is a pure function of the map's shape and layout, never a timing.
 """
@@ -55,7 +57,8 @@ def _channels_last(t):
 def wide_stats(x, g, eps):
     """(mean, var + eps) per channel of ``x``, from the training kernel's per-copy statistics of its wide view."""
     c = x.shape[1]
-    _, mean_p, invstd_p = torch.native_batch_norm(_wide(x, g), None, None, None, None, True, 0.0, eps)
+    unit = torch.ones(2, c * g, dtype=torch.float32)  # FP32 affine parameters: FP32 statistics from a BF16 map too
+    _, mean_p, invstd_p = torch.native_batch_norm(_wide(x, g), unit[0], unit[1], None, None, True, 0.0, eps)
     mean_p, var_eps_p = mean_p.view(g, c), invstd_p.pow(-2).view(g, c)
     mean = mean_p.mean(0)
     return mean, var_eps_p.mean(0) + (mean_p - mean).pow(2).mean(0)
@@ -86,15 +89,15 @@ class _WideBatchNorm(torch.autograd.Function):
         k1 = a * invstd * dw / -count
         k0 = a * db / -count - k1 * mean
         a, k1, k0 = torch.stack((a, k1, k0)).repeat(1, g).view(3, 1, -1, 1, 1).unbind(0)
-        grad_x = torch.addcmul(k0, dyw, a)  # a * dy + k0, then + k1 * x: two passes over the map
+        grad_x = torch.addcmul(k0, dyw, a)  # a * dy + k0, then + k1 * x: two passes over the map, in FP32
         grad_x = _channels_last(grad_x).addcmul_(xw, k1)
-        return _narrow(grad_x, c), dw, db, None, None, None, None
+        return _narrow(grad_x.to(x.dtype), c), dw, db, None, None, None, None
 
 
 def wide_eligible(bn: nn.BatchNorm2d, x: torch.Tensor) -> bool:
-    """Training-mode FP32 channels-last CPU map whose width the wide view divides, with affine running stats."""
+    """Training-mode FP32 or BF16 channels-last CPU map whose width the wide view divides, affine, running stats."""
     if not (bn.training and bn.affine and bn.track_running_stats and x.device.type == "cpu"
-            and x.dtype == torch.float32 and x.dim() == 4):
+            and x.dtype in (torch.float32, torch.bfloat16) and x.dim() == 4):
         return False
     n, c, h, w = x.shape
     g = widen_factor(c)

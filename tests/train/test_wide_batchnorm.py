@@ -42,11 +42,11 @@ def step(bn, x, dy, steps=2):
             "running_var": bn.running_var}
 
 
-def assert_close_rel(got, want, name, scale=0.0):
+def assert_close_rel(got, want, name, scale=0.0, bound=REL):
     """|got - want| <= REL * max(|want|, scale): ``scale`` for tensors whose exact value is ~0 (the bias of a
     BatchNorm that another BatchNorm follows gets only rounding noise as its gradient)."""
     err = float((got - want).detach().abs().max() / max(float(want.detach().abs().max()), scale))
-    assert err <= REL, f"{name}: relative error {err:.2e} > {REL:.0e}"
+    assert err <= bound, f"{name}: relative error {err:.2e} > {bound:.1e}"
 
 
 @pytest.mark.parametrize("c, hw", [(8, (16, 32)), (12, (8, 8)), (24, (10, 16)), (36, (4, 12)), (60, (6, 8)),
@@ -66,6 +66,26 @@ def test_wide_batchnorm_equals_stock(c, hw, momentum):
     assert wide.state_dict().keys() == stock.state_dict().keys()
 
 
+@pytest.mark.parametrize("c", [8, 36])
+def test_wide_batchnorm_bf16_is_as_close_to_fp32_as_the_stock_kernel(c):
+    """A BF16 map (what dense convs hand BatchNorm under autocast): the output and input gradient are BF16
+    roundings of the FP32 result, as the stock kernel's; the statistics and parameter gradients stay FP32."""
+    reference, wide = stock_and_wide(c)
+    stock = copy.deepcopy(reference)
+    x = channels_last(torch.randn(4, c, 16, 32) * 3 + 1.5).bfloat16()
+    dy = channels_last(torch.randn(x.shape)).bfloat16()
+    assert wide_eligible(wide, x)
+    want = step(reference, x.float(), dy.float())
+    got, base = step(wide, x, dy), step(stock, x, dy)
+    assert got["y"].dtype == got["dx"].dtype == torch.bfloat16
+    assert wide.running_var.dtype == wide.weight.grad.dtype == torch.float32
+    for key in ("y", "dx"):  # BF16 spacing is 2^-8 relative; both kernels round once from FP32
+        assert_close_rel(got[key].float(), want[key], key, bound=2 ** -7)
+        assert_close_rel(base[key].float(), want[key], key, bound=2 ** -7)
+    for key in ("dw", "db", "running_mean", "running_var"):
+        assert_close_rel(got[key], want[key], key, bound=2 * REL)
+
+
 def test_gradient_through_the_statistics_is_there():
     """Not just dy * w * invstd: the batch statistics' terms (k1 x + k0) are what make the rows sum to zero."""
     _, wide = stock_and_wide(24)
@@ -80,7 +100,7 @@ def test_other_maps_take_the_stock_kernel_bit_for_bit():
     stock, wide = stock_and_wide(24)
     cases = [torch.randn(2, 24, 8, 8),  # NCHW
              channels_last(torch.randn(2, 24, 8, 7)),  # width not divisible by the widening factor (2)
-             channels_last(torch.randn(2, 24, 8, 8)).double()]  # not FP32
+             channels_last(torch.randn(2, 24, 8, 8)).double()]  # neither FP32 nor BF16
     for x in cases:
         assert not wide_eligible(wide, x)
     stock16, wide16 = stock_and_wide(32)
