@@ -24,7 +24,8 @@ A BF16 map (what a dense conv hands BatchNorm under autocast) is normalised the 
 statistics, FP32 parameter gradients and FP32 arithmetic for the input gradient, rounded to BF16 once at
 the end, as the stock kernel rounds its output. Outputs and gradients equal ``F.batch_norm``'s to float rounding (the sums run in another order;
 ``tests/train/test_wide_batchnorm.py`` states the bound); parameters, buffers and state_dict are the
-module's own. The choice is a pure function of the map's shape and layout, never a timing.
+module's own. The choice is a pure function of the map's shape and layout (maps under ``MIN_PIXELS`` pixels,
+where the view's fixed cost outweighs the gain, keep the stock kernel), never a timing.
 """
 
 import math
@@ -33,6 +34,10 @@ import torch
 from torch import nn
 
 LANES = 16  # FP32 lanes of an AVX-512 vector; on AVX2 (8 lanes) a multiple of 16 is a multiple of 8 as well
+# The wide view's fixed cost (a dozen small ops, ~0.2 ms a step forward and backward) beats the stock kernel's
+# per-pixel tail from about 1500-2000 pixels (N*H*W) on: 8x36x20x20 took 0.76x the stock time, 16x12x32x32 0.28x,
+# but 16x100x8x8 1.12x and 8x120x10x10 1.58x (AMD EPYC, Zen 5, 2 threads). Smaller maps keep the stock kernel.
+MIN_PIXELS = 2048
 
 
 def widen_factor(channels: int) -> int:
@@ -95,14 +100,15 @@ class _WideBatchNorm(torch.autograd.Function):
 
 
 def wide_eligible(bn: nn.BatchNorm2d, x: torch.Tensor) -> bool:
-    """Training-mode FP32 or BF16 channels-last CPU map whose width the wide view divides, affine, running stats."""
+    """Training-mode FP32 or BF16 channels-last CPU map of at least MIN_PIXELS pixels whose width the wide view
+    divides, in an affine BatchNorm with running statistics."""
     if not (bn.training and bn.affine and bn.track_running_stats and x.device.type == "cpu"
             and x.dtype in (torch.float32, torch.bfloat16) and x.dim() == 4):
         return False
     n, c, h, w = x.shape
     g = widen_factor(c)
-    return (g > 1 and w % g == 0 and x.is_contiguous(memory_format=torch.channels_last)
-            and not x.is_contiguous() and n * h * w > 1)
+    return (g > 1 and w % g == 0 and n * h * w >= MIN_PIXELS and x.is_contiguous(memory_format=torch.channels_last)
+            and not x.is_contiguous())
 
 
 class WideBatchNorm2d(nn.BatchNorm2d):

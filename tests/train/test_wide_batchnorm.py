@@ -49,8 +49,8 @@ def assert_close_rel(got, want, name, scale=0.0, bound=REL):
     assert err <= bound, f"{name}: relative error {err:.2e} > {bound:.1e}"
 
 
-@pytest.mark.parametrize("c, hw", [(8, (16, 32)), (12, (8, 8)), (24, (10, 16)), (36, (4, 12)), (60, (6, 8)),
-                                   (92, (3, 4))])
+@pytest.mark.parametrize("c, hw", [(8, (16, 32)), (12, (32, 16)), (24, (16, 32)), (36, (8, 64)), (60, (16, 32)),
+                                   (92, (32, 16))])  # 4 images: 2048 pixels, MIN_PIXELS
 @pytest.mark.parametrize("momentum", [0.03, None])
 def test_wide_batchnorm_equals_stock(c, hw, momentum):
     stock, wide = stock_and_wide(c, momentum)
@@ -89,7 +89,8 @@ def test_wide_batchnorm_bf16_is_as_close_to_fp32_as_the_stock_kernel(c):
 def test_gradient_through_the_statistics_is_there():
     """Not just dy * w * invstd: the batch statistics' terms (k1 x + k0) are what make the rows sum to zero."""
     _, wide = stock_and_wide(24)
-    x = channels_last(torch.randn(2, 24, 8, 8))
+    x = channels_last(torch.randn(2, 24, 32, 32))
+    assert wide_eligible(wide, x)
     got = step(wide, x, channels_last(torch.randn_like(x)), steps=1)
     # d/dx of a training BatchNorm is orthogonal to constants per channel: sum over (N, H, W) of dx is zero
     per_channel = got["dx"].sum((0, 2, 3)).abs().max()
@@ -98,20 +99,25 @@ def test_gradient_through_the_statistics_is_there():
 
 def test_other_maps_take_the_stock_kernel_bit_for_bit():
     stock, wide = stock_and_wide(24)
-    cases = [torch.randn(2, 24, 8, 8),  # NCHW
-             channels_last(torch.randn(2, 24, 8, 7)),  # width not divisible by the widening factor (2)
-             channels_last(torch.randn(2, 24, 8, 8)).double()]  # neither FP32 nor BF16
+    big = (2, 24, 32, 32)  # 2048 pixels
+    assert wide_eligible(wide, channels_last(torch.randn(big)))
+    cases = [torch.randn(big),  # NCHW
+             channels_last(torch.randn(2, 24, 32, 33)),  # width not divisible by the widening factor (2)
+             channels_last(torch.randn(2, 24, 32, 30)),  # fewer than MIN_PIXELS pixels
+             channels_last(torch.randn(big)).double()]  # neither FP32 nor BF16
     for x in cases:
         assert not wide_eligible(wide, x)
+        if x.dtype == torch.float32:  # training mode, running statistics updated alike
+            assert torch.equal(wide(x), stock(x)) and torch.equal(wide.running_var, stock.running_var)
     stock16, wide16 = stock_and_wide(32)
-    x16 = channels_last(torch.randn(2, 32, 8, 8))
+    x16 = channels_last(torch.randn(2, 32, 32, 32))
     assert widen_factor(32) == 1 and not wide_eligible(wide16, x16)  # already fills whole vectors
     wide.eval(), stock.eval()
-    x = channels_last(torch.randn(2, 24, 8, 8))
+    x = channels_last(torch.randn(big))
     assert not wide_eligible(wide, x)  # inference: the stock kernel
     assert torch.equal(wide(x), stock(x))
     wide.train(), stock.train()
-    x = torch.randn(2, 24, 8, 8, dtype=torch.float64)
+    x = torch.randn(big, dtype=torch.float64)
     assert torch.equal(wide.double()(x), stock.double()(x))
 
 
@@ -136,7 +142,7 @@ def test_ghost_bottleneck_trains_the_same():
     stock = GhostBottleneckV2(16, 36, 24, k=3, s=2, dfc=True).train()
     wide = copy.deepcopy(stock)
     use_wide_batchnorm(wide)
-    x = channels_last(torch.randn(2, 16, 16, 16))
+    x = channels_last(torch.randn(2, 16, 64, 64))  # 2048 pixels after the stride 2: every map takes the wide view
     outs = []
     for m in (stock, wide):
         y = m(x)
