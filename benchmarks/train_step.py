@@ -177,7 +177,8 @@ def main():
             print(f"{model}: {p.upper()} gain = {gain:.2f}x (FP32 s/step / {p.upper()} s/step; target >= 1.5)")
     for (model, impl), t in med.items():
         if impl.endswith(" stock-bn"):
-            print(f"{model}: {impl.split()[1]} step with gnv2's wide-view BatchNorm = {med[(model, impl[:-9])] / t:.2f}x "
+            wide = med[(model, impl.removesuffix(" stock-bn"))]
+            print(f"{model}: {impl.split()[1]} step with gnv2's wide-view BatchNorm = {wide / t:.2f}x "
                   "the step with PyTorch's stock BatchNorm")
     print(f"CPU: {cpu_model()}")
     return 0

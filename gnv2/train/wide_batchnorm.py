@@ -16,15 +16,15 @@ forms (``training=False``: no reduction over the batch) compute on the wide view
 - forward: per-copy mean and variance (the training kernel on the wide view), combined; then the output
   as inference BatchNorm with the combined statistics; the running statistics updated as
   ``nn.BatchNorm2d`` does (momentum, unbiased variance, ``num_batches_tracked``).
-- backward: the inference backward with the same statistics gives ``dy * w * invstd`` and the per-copy
-  sums of ``dy`` and ``dy * xhat`` (the bias and weight gradients, combined); the training gradient is
-  that plus ``k1 * x + k0`` per channel, the terms the batch statistics add.
+- backward: the inference backward with the same statistics gives the per-copy sums of ``dy`` and
+  ``dy * xhat`` (the bias and weight gradients, combined); the input gradient is then
+  ``w * invstd * dy + k1 * x + k0`` per channel (the last two: the terms the batch statistics add).
 
 A BF16 map (what a dense conv hands BatchNorm under autocast) is normalised the same way with FP32
 statistics, FP32 parameter gradients and FP32 arithmetic for the input gradient, rounded to BF16 once at
-the end, as the stock kernel rounds its output. Outputs and gradients equal ``F.batch_norm``'s to float rounding (the sums run in another order;
-``tests/train/test_wide_batchnorm.py`` states the bound); parameters, buffers and state_dict are the
-module's own. The choice is a pure function of the map's shape and layout (maps under ``MIN_PIXELS`` pixels,
+the end, as the stock kernel rounds its output. Outputs and gradients equal ``F.batch_norm``'s to float
+rounding (the sums run in another order; ``tests/train/test_wide_batchnorm.py`` states the bound);
+parameters, buffers and state_dict are the module's own. The choice is a pure function of the map's shape and layout (maps under ``MIN_PIXELS`` pixels,
 where the view's fixed cost outweighs the gain, keep the stock kernel), never a timing.
 """
 
@@ -60,36 +60,37 @@ def _channels_last(t):
 
 
 def wide_stats(x, g, eps):
-    """(mean, var + eps) per channel of ``x``, from the training kernel's per-copy statistics of its wide view."""
+    """(mean, biased variance) per channel of ``x``, from the training kernel's per-copy statistics of its
+    wide view (which it reports as 1 / sqrt(var + eps))."""
     c = x.shape[1]
     unit = torch.ones(2, c * g, dtype=torch.float32)  # FP32 affine parameters: FP32 statistics from a BF16 map too
     _, mean_p, invstd_p = torch.native_batch_norm(_wide(x, g), unit[0], unit[1], None, None, True, 0.0, eps)
     mean_p, var_eps_p = mean_p.view(g, c), invstd_p.pow(-2).view(g, c)
     mean = mean_p.mean(0)
-    return mean, var_eps_p.mean(0) + (mean_p - mean).pow(2).mean(0)
+    return mean, var_eps_p.mean(0) - eps + (mean_p - mean).pow(2).mean(0)
 
 
 class _WideBatchNorm(torch.autograd.Function):
     @staticmethod
-    def forward(ctx, x, weight, bias, mean, var_eps, eps, g):
+    def forward(ctx, x, weight, bias, mean, var, eps, g):
         c = x.shape[1]
-        w, b, m, v = torch.stack((weight, bias, mean, var_eps - eps)).repeat(1, g).unbind(0)  # one repeat: tiled
+        w, b, m, v = torch.stack((weight, bias, mean, var)).repeat(1, g).unbind(0)  # one repeat: tiled
         y = torch.native_batch_norm(_wide(x, g), w, b, m, v, False, 0.0, eps)[0]
-        ctx.save_for_backward(x, weight, mean, var_eps)
+        ctx.save_for_backward(x, weight, mean, var)
         ctx.eps, ctx.g = eps, g
         return _narrow(_channels_last(y), c)
 
     @staticmethod
     def backward(ctx, dy):
-        x, weight, mean, var_eps = ctx.saved_tensors
+        x, weight, mean, var = ctx.saved_tensors
         g, c = ctx.g, x.shape[1]
         count = x.numel() // c
         xw, dyw = _wide(x, g), _wide(_channels_last(dy), g)
-        w, m, v = torch.stack((weight, mean, var_eps - ctx.eps)).repeat(1, g).unbind(0)
+        w, m, v = torch.stack((weight, mean, var)).repeat(1, g).unbind(0)
         _, dw_p, db_p = torch.ops.aten.native_batch_norm_backward(  # the per-copy sums only: one read of dy and x
             dyw, xw, w, m, v, None, None, False, ctx.eps, [False, True, True])
         dw, db = dw_p.view(g, c).sum(0), db_p.view(g, c).sum(0)
-        invstd = var_eps.rsqrt()
+        invstd = (var + ctx.eps).rsqrt()
         a = weight * invstd
         k1 = a * invstd * dw / -count
         k0 = a * db / -count - k1 * mean
@@ -122,12 +123,11 @@ class WideBatchNorm2d(nn.BatchNorm2d):
         momentum = 1.0 / float(self.num_batches_tracked) if self.momentum is None else self.momentum
         g = widen_factor(x.shape[1])
         with torch.no_grad():
-            mean, var_eps = wide_stats(x.detach(), g, self.eps)
+            mean, var = wide_stats(x.detach(), g, self.eps)
             count = x.numel() // x.shape[1]
             self.running_mean.mul_(1 - momentum).add_(mean, alpha=momentum)
-            self.running_var.mul_(1 - momentum).add_((var_eps - self.eps) * (count / max(count - 1, 1)),
-                                                     alpha=momentum)
-        return _WideBatchNorm.apply(x, self.weight, self.bias, mean, var_eps, self.eps, g)
+            self.running_var.mul_(1 - momentum).add_(var * (count / max(count - 1, 1)), alpha=momentum)
+        return _WideBatchNorm.apply(x, self.weight, self.bias, mean, var, self.eps, g)
 
 
 def use_wide_batchnorm(model: nn.Module) -> int:
@@ -148,5 +148,5 @@ def describe_wide(count: int, device_type: str) -> str:
     """One line for the log: how many BatchNorms take the wide view, and where it applies."""
     if device_type != "cpu" or not count:
         return "batchnorm: stock kernels"
-    return (f"batchnorm: wide view for channels-last CPU maps whose width is not a multiple of {LANES} "
-            f"({count} BatchNorm2d; stock kernel elsewhere)")
+    return (f"batchnorm: wide view for channels-last CPU maps of {MIN_PIXELS}+ pixels whose width is not a "
+            f"multiple of {LANES} ({count} BatchNorm2d; stock kernel elsewhere)")
