@@ -88,6 +88,11 @@ def heldout_set(folder, n, imgsz):
     return folder
 
 
+def scored_images(folder):
+    """How many images of the held-out set ``folder`` get scored (its val split)."""
+    return len(list((Path(folder) / "images" / "val").iterdir()))
+
+
 def coco_map(weights, data, folder):
     """(mAP50, mAP50-95) of ``weights`` on the val split of ``data``, scored by pycocotools' COCOeval."""
     import contextlib
@@ -222,7 +227,7 @@ def main():
                           mAP50_95=mean_std([maps[name, i][1] for i in range(len(runs))]),
                           wall_s=mean_std([t for _, t in runs])))
     print(f"CPU: {cpu_model()}; {len(a.seeds)} seed(s); {a.images} synth images at {a.imgsz} px, batch {a.batch}, "
-          f"scored on {len(list((test / 'images' / 'val').iterdir()))} held-out ones; "
+          f"scored on {scored_images(test)} held-out ones; "
           f"students {a.epochs} epochs, teacher {a.teacher_epochs}, pruning {a.prune_steps} steps to "
           f"{', '.join(f'{k} {v}x' for k, v in a.gflops.items())} GFLOPs with {a.epochs // 2 or 1} fine-tune "
           f"epochs each; latency at {', '.join(map(str, sizes))} px: best of "

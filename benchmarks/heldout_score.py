@@ -21,7 +21,8 @@ import json
 import re
 from pathlib import Path
 
-from compress import coco_map, heldout_set, mean_std  # one scorer, held-out set and summary (benchmarks/ on sys.path)
+# one scorer, held-out set and summary (benchmarks/ is on sys.path when this script runs)
+from compress import coco_map, heldout_set, mean_std, scored_images
 
 RUN = re.compile(r"^(?P<row>.+)-s(?P<seed>\d+)$")
 
@@ -52,7 +53,7 @@ def main():
     a = p.parse_args()
     out = Path(a.out)
     test = heldout_set(out / "synth-test", a.test_images, a.imgsz)
-    n_scored = len(list((test / "images" / "val").iterdir()))
+    n_scored = scored_images(test)
     table = {}
     for row, runs in runs_of(a.folders).items():
         scores = [coco_map(best, test / "data.yaml", out / "coco" / f"{row}-s{seed}") for seed, best, _ in runs]
