@@ -10,6 +10,7 @@ weight gradients): the counter's own backward count treats grouped convs as dens
     python benchmarks/stage_profile_train.py --models yolov8s gnv2 --batch 8 --imgsz 320
     python benchmarks/stage_profile_train.py --models gnv2 --ops 15 --bf16
     python benchmarks/stage_profile_train.py --channels-last --stock-batchnorm   # before the wide-view BatchNorm
+    python benchmarks/stage_profile_train.py --channels-last --stock-row-conv    # before the 1xk convs as kx1 views
 """
 
 import argparse
@@ -94,11 +95,14 @@ def main():
     ap.add_argument("--channels-last", action="store_true")
     ap.add_argument("--stock-batchnorm", action="store_true",
                     help="PyTorch's own BatchNorm kernels, not gnv2 train's wide view (gnv2.train.wide_batchnorm)")
+    ap.add_argument("--stock-row-conv", action="store_true",
+                    help="PyTorch's own 1xk depthwise path, not gnv2 train's kx1 of a view (gnv2.train.row_view)")
     ap.add_argument("--ops", type=int, default=0, help="also print the N most expensive operators of one step")
     a = ap.parse_args()
     from gnv2.models import build_model
     from gnv2.train import keep_freed_memory
     from gnv2.train.amp import prepare
+    from gnv2.train.row_view import use_row_view
     from gnv2.train.wide_batchnorm import use_wide_batchnorm
     from gnv2.utils.defaults import load_defaults
 
@@ -116,6 +120,8 @@ def main():
         model = build_model(name, nc=2).train()
         if not a.stock_batchnorm:
             use_wide_batchnorm(model)  # as gnv2 train does
+        if not a.stock_row_conv:
+            use_row_view(model)  # as gnv2 train does
         prepare(model, "bf16" if a.bf16 else "fp32", load_defaults()["bf16_norm"])  # as gnv2 train does
         if a.channels_last:
             model = model.to(memory_format=torch.channels_last)

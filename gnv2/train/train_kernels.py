@@ -20,11 +20,14 @@ Row depthwise convs (1 x k, the horizontal half of GhostNetV2's DFC attention) h
 for their weight gradient (here 35 ms where the input gradient takes 5 ms on an 8x72x80x80 map); the
 same gradient computed as the k x 1 conv of the transposed maps takes oneDNN's fast path. That is the
 same sum in another order (so other bits than the direct kernel's, as Winograd's), which is why it too
-is used only when named.
+is used only when named. Channels-last maps need no transposed copies: every training run takes the
+k x 1 conv of their rows' view (``gnv2.train.row_view``), so this set changes only NCHW runs.
 """
 
 import torch
 from torch import nn
+
+from gnv2.train.row_view import RowViewConv2d, takes_row_view
 
 
 def winograd_available() -> bool:
@@ -104,13 +107,14 @@ class _RowDepthwise(torch.autograd.Function):
         return grad_x, grad_w, None
 
 
-class RowDepthwiseConv2d(nn.Conv2d):
-    """An ``nn.Conv2d`` (1 x k depthwise) whose training backward takes oneDNN's fast k x 1 path."""
+class RowDepthwiseConv2d(RowViewConv2d):
+    """An ``nn.Conv2d`` (1 x k depthwise) whose training backward takes oneDNN's fast k x 1 path: through the
+    rows' view on channels-last maps (as every run), through transposed copies on NCHW ones."""
 
     def forward(self, x):
-        if self.training and torch.is_grad_enabled() and x.device.type == "cpu":
+        if self.training and torch.is_grad_enabled() and x.device.type == "cpu" and not takes_row_view(self, x):
             return _RowDepthwise.apply(x, self.weight, self.padding)
-        return super().forward(x)
+        return super().forward(x)  # the rows' view on channels-last maps, else the plain conv
 
 
 def row_depthwise_eligible(conv: nn.Module) -> bool:
@@ -153,8 +157,9 @@ def use_train_kernels(model: nn.Module, winograd: bool = True, row_depthwise: bo
 
 
 def use_direct_kernels(model: nn.Module) -> int:
-    """Undo ``use_train_kernels``: every fast conv becomes a plain ``nn.Conv2d`` again; returns how many."""
-    fast = tuple(cls for cls, _ in FAST_KERNELS.values())
+    """Undo ``use_train_kernels`` (and ``use_row_view``): every fast conv becomes a plain ``nn.Conv2d`` again;
+    returns how many."""
+    fast = tuple(cls for cls, _ in FAST_KERNELS.values()) + (RowViewConv2d,)
     n = 0
     for module in model.modules():
         if type(module) in fast:

@@ -34,6 +34,7 @@ from gnv2.train.ema import ModelEMA, unwrap
 from gnv2.train.distill import build_distiller
 from gnv2.train.loss import build_loss
 from gnv2.train.kernel_choice import apply_kernels, describe, kernel_set
+from gnv2.train.row_view import describe_row_view, use_row_view
 from gnv2.train.wide_batchnorm import describe_wide, use_wide_batchnorm
 from gnv2.train.optim import (accumulation_steps, apply_warmup, auto_recipe, build_optimizer, build_scheduler,
                               lr_lambda, scaled_weight_decay, warmup_iters)
@@ -99,7 +100,7 @@ class Trainer:
         self.distiller = build_distiller(self.cfg, model, self.names, self.device, self._path("teacher"))  # --teacher
         self._build_loaders(data)
         self._resolve_auto_settings(model)
-        prepare_precision(model, self.precision, self.cfg["bf16_norm"])  # BF16: FP32 BatchNorm, grouped convs
+        prepare_precision(model, self.precision, self.cfg["bf16_norm"])  # BF16: FP32 BatchNorm, strided grouped convs
         self._open_run_folder(resumed)
         if not resumed:
             plot_labels_figure(self.run, self.cfg, self.train_loader.dataset, self.names)  # labels.jpg
@@ -146,12 +147,14 @@ class Trainer:
         self.cfg["conv_kernel"] = kernel_set(self.cfg["conv_kernel"], self.device.type)
         counts = apply_kernels(model, self.cfg["conv_kernel"])
         wide_norms = use_wide_batchnorm(model)  # a layout fact of each map, not a choice (gnv2.train.wide_batchnorm)
+        row_views = use_row_view(model)  # likewise (gnv2.train.row_view)
         self.precision = train_precision(self.cfg["amp"], self.device.type)  # gnv2.train.amp: a CPU fact
         if self.dist.is_main:
             if reason:
                 tqdm.write(f"optimizer auto: {reason}")
             tqdm.write(describe(self.cfg["conv_kernel"], counts))
             tqdm.write(describe_wide(wide_norms, self.device.type))
+            tqdm.write(describe_row_view(row_views, self.device.type))
             tqdm.write(describe_precision(self.precision, self.cfg["amp"], self.device.type, self.cfg["bf16_norm"]))
 
     def _open_run_folder(self, resumed):

@@ -15,6 +15,7 @@ from gnv2.train.config import CONV_KERNELS, resolve_config
 from gnv2.train.kernel_choice import KERNEL_SETS, apply_kernels, kernel_set
 from gnv2.train.loss import build_loss
 from gnv2.train.train_kernels import row_depthwise_eligible, winograd_available, winograd_eligible
+from gnv2.train.row_view import describe_row_view, use_row_view
 from gnv2.train.wide_batchnorm import describe_wide
 from gnv2.utils.defaults import load_defaults
 from gnv2.utils.errors import ConfigError
@@ -121,4 +122,5 @@ def test_train_prints_and_records_the_named_set(tiny_data, tmp_path):
     assert line == f"conv kernels: {name} (convs: {used})"
     norms = sum(type(m) is torch.nn.BatchNorm2d for m in model.modules())  # the trainer switches them all
     assert describe_wide(norms, "cpu") in (out.stderr + out.stdout).splitlines()
+    assert describe_row_view(use_row_view(model), "cpu") in (out.stderr + out.stdout).splitlines()
     assert yaml.safe_load((tmp_path / "named" / "args.yaml").read_text())["conv_kernel"] == name
