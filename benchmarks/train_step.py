@@ -58,11 +58,12 @@ def worker(a):
     import torch
 
     from gnv2.models import build_model
-    from gnv2.train.amp import autocast, float_predictions, prepare
+    from gnv2.train.amp import GroupedConvFP32, autocast, float_predictions, prepare
     from gnv2.train.ema import ModelEMA
     from gnv2.train.kernel_choice import apply_kernels, kernel_set
     from gnv2.train.loss import build_loss
     from gnv2.train.optim import build_optimizer
+    from gnv2.train.row_view import use_row_view
     from gnv2.train.wide_batchnorm import use_wide_batchnorm
     from gnv2.utils.defaults import load_defaults
 
@@ -76,8 +77,14 @@ def worker(a):
     apply_kernels(model, choice)
     if not a.stock_batchnorm:
         use_wide_batchnorm(model)  # as gnv2 train
+    if not a.stock_row_conv:
+        use_row_view(model)  # as gnv2 train
     precision, _, norm = a.precision.partition("-")  # 'bf16-fp32norm': bf16_norm: fp32 (BatchNorm in FP32)
     prepare(model, precision, "fp32" if norm == "fp32norm" else load_defaults()["bf16_norm"])  # as gnv2 train
+    if a.stock_row_conv and precision == "bf16":  # before gnv2.train.row_view: every grouped conv in FP32 under BF16
+        for m in model.modules():
+            if type(m) is torch.nn.Conv2d and m.groups > 1:
+                m.__class__ = GroupedConvFP32
     optimizer = build_optimizer(model, "SGD", lr=0.01, momentum=0.937, weight_decay=5e-4)
     ema = ModelEMA(model)
     times = []
@@ -127,6 +134,9 @@ def main():
     ap.add_argument("--stock-batchnorm", action="store_true",
                     help="also time each precision with PyTorch's own BatchNorm kernels ('stock-bn' rows: the step "
                          "before gnv2.train.wide_batchnorm), in the same rounds")
+    ap.add_argument("--stock-row-conv", action="store_true",
+                    help="also time each precision as before gnv2.train.row_view ('stock-row' rows, in the same rounds): "
+                         "the 1xk depthwise convs on PyTorch's own path and, under BF16, every grouped conv in FP32")
     ap.add_argument("--precision", default="fp32", help=argparse.SUPPRESS)
     ap.add_argument("--worker", action="store_true", help=argparse.SUPPRESS)
     ap.add_argument("--model", help=argparse.SUPPRESS)
@@ -141,13 +151,16 @@ def main():
     if precisions != a.precisions:
         print("bf16: skipped, this CPU has no native BF16 (amx_bf16 / avx512_bf16 not in its flags)", flush=True)
     layout = ["--channels-last" if a.channels_last else "--no-channels-last"]
+    variants = [("", [])] + [(suffix, [flag]) for suffix, flag, on in (
+        (" stock-bn", "--stock-batchnorm", a.stock_batchnorm), (" stock-row", "--stock-row-conv", a.stock_row_conv))
+        if on]
     seconds = {}
     for r in range(a.rounds):
         for model in a.models:
-            jobs = [(f"gnv2 {p}{' stock-bn' if stock else ''}",
+            jobs = [(f"gnv2 {p}{suffix}",
                      [sys.executable, __file__, "--worker", "--model", model, "--precision", p, "--conv-kernel",
-                      a.conv_kernel] + layout + common + (["--stock-batchnorm"] if stock else []))
-                    for p in precisions for stock in ((False, True) if a.stock_batchnorm else (False,))]
+                      a.conv_kernel] + layout + common + flags)
+                    for p in precisions for suffix, flags in variants]
             if a.reference and model in REFERENCE_MODELS:
                 jobs.append(("reference", ["bash", a.reference, "train-step", "--model", model] + common))
             for impl, cmd in (jobs if r % 2 == 0 else jobs[::-1]):  # alternate who goes first
@@ -175,11 +188,14 @@ def main():
         for model in a.models:
             gain = med[(model, "gnv2 fp32")] / med[(model, f"gnv2 {p}")]
             print(f"{model}: {p.upper()} gain = {gain:.2f}x (FP32 s/step / {p.upper()} s/step; target >= 1.5)")
+    what = {" stock-bn": "wide-view BatchNorm = {:.2f}x the step with PyTorch's stock BatchNorm",
+            " stock-row": "1xk convs as kx1 of a view (BF16: stride-1 grouped convs in BF16) = {:.2f}x the step "
+                          "before them"}
     for (model, impl), t in med.items():
-        if impl.endswith(" stock-bn"):
-            wide = med[(model, impl.removesuffix(" stock-bn"))]
-            print(f"{model}: {impl.split()[1]} step with gnv2's wide-view BatchNorm = {wide / t:.2f}x "
-                  "the step with PyTorch's stock BatchNorm")
+        for suffix, line in what.items():
+            if impl.endswith(suffix):
+                after = med[(model, impl.removesuffix(suffix))]
+                print(f"{model}: {impl.split()[1]} step with gnv2's " + line.format(after / t))
     print(f"CPU: {cpu_model()}")
     return 0
 

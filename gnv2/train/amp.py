@@ -84,19 +84,28 @@ class GroupedConvFP32(nn.Conv2d):
         return super().forward(x)
 
 
+def fp32_grouped(conv: nn.Module) -> bool:
+    """A grouped conv that computes in FP32 under BF16: the strided ones. oneDNN's BF16 depthwise kernels
+    are fast at stride 1 (8x36x80x80 3x3: forward, input and weight gradient 0.16 / 0.21 / 0.19 ms against
+    FP32's 0.22 / 0.31 / 0.29) but its strided input gradient is not (8x48x160x160 3x3 stride 2: 15.1 ms
+    against 1.1; 8x72x80x80 5x5 stride 2: 13.6 against 0.3; AMD EPYC, Zen 5, 2 threads). A shape fact."""
+    return type(conv) is nn.Conv2d and conv.groups > 1 and conv.stride != (1, 1)
+
+
 def grouped_convs_in_fp32(model, precision: str) -> int:
-    """Under 'bf16', every plain grouped ``nn.Conv2d`` of ``model`` becomes a GroupedConvFP32 (only its class
-    changes, as gnv2.train.train_kernels does); how many. Convs of a named fast kernel set keep their class."""
+    """Under 'bf16', every strided plain grouped ``nn.Conv2d`` of ``model`` (``fp32_grouped``) becomes a
+    GroupedConvFP32 (only its class changes, as gnv2.train.train_kernels does); how many. Convs of a named
+    fast kernel set keep their class."""
     if precision != "bf16":
         return 0
-    grouped = [m for m in model.modules() if type(m) is nn.Conv2d and m.groups > 1]
+    grouped = [m for m in model.modules() if fp32_grouped(m)]
     for m in grouped:
         m.__class__ = GroupedConvFP32
     return len(grouped)
 
 
 def prepare(model, precision: str, bf16_norm: str) -> None:
-    """What a training step at ``precision`` needs of the model: under BF16, FP32 grouped convs and, with
+    """What a training step at ``precision`` needs of the model: under BF16, FP32 strided grouped convs and, with
     ``bf16_norm: fp32``, FP32 BatchNorm; nothing otherwise. Call after the conv kernels are set."""
     norm_in_fp32(model, precision, bf16_norm)
     grouped_convs_in_fp32(model, precision)
@@ -114,7 +123,8 @@ def float_predictions(preds):
 def describe(precision: str, amp: bool, device_type: str, bf16_norm: str) -> str:
     """One line for the log: the precision that runs, and why when amp was asked for but is not used."""
     if precision == "bf16":
-        return f"precision: bf16 (dense convs bf16; grouped convs fp32; BatchNorm {str(bf16_norm).lower()})"
+        return (f"precision: bf16 (dense and stride-1 grouped convs bf16; strided grouped convs fp32; "
+                f"BatchNorm {str(bf16_norm).lower()})")
     if precision != "fp32" or not amp:
         return f"precision: {precision}" + ("" if amp else " (amp off)")
     why = "no native BF16 on this CPU (amx_bf16 / avx512_bf16)" if device_type == "cpu" else f"no AMP on {device_type}"

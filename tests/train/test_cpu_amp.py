@@ -88,8 +88,9 @@ def test_bf16_norm_bf16_leaves_batchnorm_to_autocast_and_a_typo_is_refused():
         amp.norm_in_fp32(model, "bf16", "fp16")
 
 
-def test_grouped_convs_compute_in_fp32_under_bf16_equal_to_fp32_with_the_same_state_dict():
-    """GNV2's depthwise convs: under BF16 autocast their outputs and gradients are exactly an FP32 conv's."""
+def test_strided_grouped_convs_compute_in_fp32_under_bf16_equal_to_fp32_with_the_same_state_dict():
+    """GNV2's strided depthwise convs: under BF16 autocast their outputs and gradients are exactly an FP32
+    conv's; its stride-1 ones stay plain convs (BF16 under autocast)."""
     import copy
 
     from gnv2.models import build_model
@@ -101,8 +102,9 @@ def test_grouped_convs_compute_in_fp32_under_bf16_equal_to_fp32_with_the_same_st
     assert amp.grouped_convs_in_fp32(model, "fp32") == 0
     n = amp.grouped_convs_in_fp32(model, "bf16")
     grouped = [m for m in model.modules() if isinstance(m, amp.GroupedConvFP32)]
-    assert n == len(grouped) > 10 and all(m.groups > 1 for m in grouped)
-    assert not any(type(m) is torch.nn.Conv2d and m.groups > 1 for m in model.modules())
+    assert n == len(grouped) > 5 and all(m.groups > 1 and m.stride != (1, 1) for m in grouped)
+    assert not any(type(m) is torch.nn.Conv2d and m.groups > 1 and m.stride != (1, 1) for m in model.modules())
+    assert any(type(m) is torch.nn.Conv2d and m.groups > 1 for m in model.modules())  # stride 1: left to autocast
     state = model.state_dict()
     assert list(state) == list(keys) and all(torch.equal(state[k], keys[k]) for k in keys)
     image = torch.rand(1, 3, 64, 64)
@@ -112,8 +114,9 @@ def test_grouped_convs_compute_in_fp32_under_bf16_equal_to_fp32_with_the_same_st
     conv_seen = _record_dtypes(model, torch.nn.Conv2d)
     with amp.autocast("bf16", "cpu"):
         model(torch.rand(1, 3, 64, 64))
-    assert {out for _, out in conv_seen} == {torch.bfloat16, torch.float32}  # dense BF16, grouped FP32
-    conv, ref = grouped[0], next(m for m in plain.modules() if type(m) is torch.nn.Conv2d and m.groups > 1)
+    assert {out for _, out in conv_seen} == {torch.bfloat16, torch.float32}  # dense BF16, strided grouped FP32
+    name, conv = next((k, m) for k, m in model.named_modules() if isinstance(m, amp.GroupedConvFP32))
+    ref = plain.get_submodule(name)
     x = torch.randn(2, conv.in_channels, 12, 12)
     xa, xb = x.clone().requires_grad_(), x.clone().requires_grad_()
     with amp.autocast("bf16", "cpu"):
@@ -200,7 +203,8 @@ def test_forced_bf16_runs_the_forward_in_bf16_and_keeps_bn_loss_assigner_and_ema
 
     assert yaml.safe_load((run / "args.yaml").read_text())["precision"] == "bf16"
     printed = capsys.readouterr()
-    assert "precision: bf16 (dense convs bf16; grouped convs fp32; BatchNorm fp32)" in printed.out + printed.err
+    assert ("precision: bf16 (dense and stride-1 grouped convs bf16; strided grouped convs fp32; BatchNorm fp32)"
+            in printed.out + printed.err)
     assert grouped_calls == ["bf16"]  # the trainer prepared the model for its precision
     steps = 32 // TINY["batch"]
     assert raw and set(raw) == {torch.bfloat16} and len(raw) == 3 * steps  # three maps per training step
