@@ -96,10 +96,10 @@ class Trainer:
         model = self._build_model(resumed)
         if self.dist.is_main:  # versions, device, 'summary: N layers, P parameters, G gradients, F GFLOPs'
             print_start_up(model, self.cfg["model"], self.device, self.cfg["imgsz"])
-        self.loss_fn = build_loss(model, self.cfg).to(self.device)
         self.distiller = build_distiller(self.cfg, model, self.names, self.device, self._path("teacher"))  # --teacher
         self._build_loaders(data)
         self._resolve_auto_settings(model)
+        self.loss_fn = build_loss(model, self.cfg).to(self.device)  # after optimizer auto: its o2o_anneal
         prepare_precision(model, self.precision, self.cfg["bf16_norm"])  # BF16: FP32 BatchNorm, strided grouped convs
         self._open_run_folder(resumed)
         if not resumed:

@@ -124,3 +124,21 @@ def test_yolov10_one_to_one_top_k_anneals_from_the_one_to_many_k_to_one():
     assert ks == sorted(ks, reverse=True) and loss.one2one.topk == 1 and loss.one2many.topk == 10
     fixed = build_loss(model, resolve_config())  # the reference's schedule: top-1 from the start
     assert [fixed.set_epoch(e, 20) for e in (0, 19)] == [1, 1]
+
+
+def test_the_loss_is_built_with_what_optimizer_auto_chose(tiny_data, tmp_path, monkeypatch):
+    """A short YOLOv10 run's loss anneals its one-to-one top-k as args.yaml records (optimizer auto's 0.25),
+    not with the config's value before auto resolved it."""
+    import yaml
+
+    from gnv2.train import train
+    from gnv2.train import trainer as trainer_module
+
+    from tiny_recipe import TINY
+
+    built, real_build_loss = [], trainer_module.build_loss
+    monkeypatch.setattr(trainer_module, "build_loss",
+                        lambda model, hyp: built.append(real_build_loss(model, hyp)) or built[-1])
+    run = train("yolov10n", str(tiny_data), out=str(tmp_path), name="v10", **TINY)
+    recorded = yaml.safe_load((run / "args.yaml").read_text())["o2o_anneal"]
+    assert recorded == 0.25 and built and all(loss.o2o_anneal == recorded for loss in built)
