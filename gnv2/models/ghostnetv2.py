@@ -16,13 +16,12 @@ Rows this file registers:
 
 import math
 
-import torch
 import torch.nn.functional as F
 from torch import nn
 
 from gnv2.models.block import C2f
 from gnv2.models.conv import Conv
-from gnv2.models.layers import SqueezeExcite, round_channels
+from gnv2.models.layers import SqueezeExcite, cat_channels, round_channels
 from gnv2.models.registry import ScaledOut, WholeBackbone, register
 
 
@@ -69,7 +68,7 @@ class GhostConvV2(ScaledOut, nn.Module):
 
     def forward(self, x):
         y1 = self.primary(x)
-        y = torch.cat((y1, self.cheap(y1)), 1)[:, : self.c2]
+        y = cat_channels((y1, self.cheap(y1)), self.training)[:, : self.c2]  # dense gradients (layers.py)
         return y if self.dfc is None else y * self.dfc(x, y.shape[-2:])
 
     def gate(self, x):

@@ -40,8 +40,8 @@ def row_view_eligible(conv: nn.Module) -> bool:
 
 def takes_row_view(conv: nn.Conv2d, x: torch.Tensor) -> bool:
     """A training step's channels-last CPU map (4-D, not also NCHW-contiguous) into a conv with no H padding."""
-    return (conv.padding[0] == 0 and conv.training and torch.is_grad_enabled() and x.device.type == "cpu" and x.dim() == 4
-            and x.is_contiguous(memory_format=torch.channels_last) and not x.is_contiguous())
+    return (conv.padding[0] == 0 and conv.training and torch.is_grad_enabled() and x.device.type == "cpu"
+            and x.dim() == 4 and x.is_contiguous(memory_format=torch.channels_last) and not x.is_contiguous())
 
 
 class RowViewConv2d(nn.Conv2d):

@@ -12,6 +12,8 @@ import torch
 
 from gnv2.models import build_model
 from gnv2.models.attention import CBAM
+from gnv2.models.ghostnetv2 import GhostConvV2
+from gnv2.models.layers import cat_channels
 
 BOUND = 1e-5  # relative (norm of the difference over the norm): float32 sums taken in another order
 TOTAL_GRAD_REL = 1e-3  # all gradients of a whole detector together (as the Winograd kernels' bound)
@@ -92,6 +94,41 @@ def test_gnv2_channels_last_input_trains_as_exactly_as_contiguous_input():
     assert all(rel(a, b) <= BOUND for a, b in zip(maps, maps64))
     assert all(rel(a, b) <= BOUND for a, b in zip(maps_cl, maps64))
     assert rel(grads, grads64) <= 1e-4 and rel(grads_cl, grads64) <= TOTAL_GRAD_REL
+
+
+def reference_ghost_forward(m, x):
+    """The Ghost module as first written: torch.cat of the primary and cheap halves."""
+    y1 = m.primary(x)
+    y = torch.cat((y1, m.cheap(y1)), 1)[:, : m.c2]
+    return y if m.dfc is None else y * m.dfc(x, y.shape[-2:])
+
+
+@pytest.mark.parametrize("c1, c2, dfc", [(16, 24, True), (24, 36, False), (12, 15, True)])
+def test_ghost_module_with_dense_concat_gradients_is_the_original_bit_for_bit(c1, c2, dfc):
+    torch.manual_seed(c2)
+    m = GhostConvV2(c1, c2, dfc=dfc, dfc_down=1).train()
+    for x in (torch.randn(2, c1, 10, 12), torch.randn(2, c1, 10, 12).contiguous(memory_format=torch.channels_last)):
+        y, gx, gp = outputs_and_grads(m, lambda mod, t: mod(t), x)
+        y_ref, gx_ref, gp_ref = outputs_and_grads(m, reference_ghost_forward, x)
+        assert torch.equal(y, y_ref) and torch.equal(gx, gx_ref)  # the same sums: only copies differ
+        assert gp.keys() == gp_ref.keys() and all(torch.equal(gp[k], gp_ref[k]) for k in gp)
+
+
+@pytest.mark.parametrize("layout", [torch.channels_last, torch.contiguous_format])
+def test_cat_channels_hands_each_input_a_dense_gradient_in_the_output_layout(layout):
+    a = torch.randn(2, 8, 5, 6).contiguous(memory_format=layout).requires_grad_(True)
+    b = torch.randn(2, 3, 5, 6).contiguous(memory_format=layout).requires_grad_(True)
+    seen = []
+    a.register_hook(seen.append), b.register_hook(seen.append)
+    y = cat_channels((a, b), training=True)
+    assert torch.equal(y, torch.cat((a, b), 1))
+    g = torch.randn(2, 11, 5, 6).contiguous(memory_format=layout)
+    y.backward(g)
+    assert torch.equal(a.grad, g[:, :8]) and torch.equal(b.grad, g[:, 8:])
+    assert len(seen) == 2 and all(t.is_contiguous(memory_format=layout) for t in seen)
+    with torch.no_grad():  # evaluation and export: torch.cat itself
+        assert torch.equal(cat_channels((a, b), training=True), torch.cat((a, b), 1))
+    assert type(cat_channels((a, b), training=False).grad_fn).__name__ == type(torch.cat((a, b), 1).grad_fn).__name__
 
 
 def run_layout(model, x):
