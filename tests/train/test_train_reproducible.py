@@ -92,7 +92,7 @@ def straight(base):
 def killed(base):
     """The same command as a child process, SIGKILLed inside epoch 2 (test_train_resume's way)."""
     with one_thread_in(base, keep_last_unstripped=False):  # the child inherits the folder
-        proc = gnv2_train("--model", "yolov8n", "--data", DATA, "--name", "killed", *flags(RUN))
+        proc = gnv2_train("--model", "yolov8n", "--data", DATA, "--name", "killed", *flags(RUN), pause_mid_epoch=True)
     run = base / "runs" / "killed"
     try:
         wait_for_mid_epoch_checkpoint(proc, run / "weights" / "last.pt")

@@ -18,22 +18,44 @@ from gnv2.utils.errors import CheckpointError
 EPOCHS = 3
 
 
-def gnv2_train(*args, log=subprocess.PIPE):
-    cmd = [sys.executable, "-m", "gnv2", "train", *args]
+# `gnv2 train` as the CLI runs it, except that right after writing a last.pt inside epoch 2 (iteration >= 2) it
+# leaves a `paused` file beside the run's weights folder and sleeps until it is killed: the kill then lands
+# mid-epoch however fast the machine trains (polling last.pt raced a run that finished before it was caught).
+PAUSING_TRAIN = """
+import sys, time
+from pathlib import Path
+from gnv2.cli import main
+from gnv2.train import checkpoint
+real_save = checkpoint.save_checkpoint
+def save_then_pause(ckpt, path):
+    out = real_save(ckpt, path)
+    if Path(path).name == "last.pt" and ckpt.get("epoch") == 1 and ckpt.get("iteration", 0) >= 2:
+        (Path(path).parent.parent / "paused").write_text(str(ckpt["iteration"]))
+        time.sleep(3600)
+    return out
+checkpoint.save_checkpoint = save_then_pause
+sys.argv[0] = "gnv2"
+sys.exit(main())
+"""
+
+
+def gnv2_train(*args, log=subprocess.PIPE, pause_mid_epoch=False):
+    """``python -m gnv2 train ARGS``; with ``pause_mid_epoch`` the child stops after a mid-epoch checkpoint."""
+    cmd = [sys.executable, *(("-c", PAUSING_TRAIN) if pause_mid_epoch else ("-m", "gnv2")), "train", *args]
     env = dict(os.environ, OMP_NUM_THREADS="1", PYTHONUNBUFFERED="1")
     return subprocess.Popen(cmd, stdout=log, stderr=subprocess.STDOUT, env=env, text=True)
 
 
 def wait_for_mid_epoch_checkpoint(proc, last, timeout=240):
-    """Poll last.pt (safe: it is only ever replaced by rename) until it was saved inside epoch 2."""
+    """Wait until a ``pause_mid_epoch`` child sits after its checkpoint inside epoch 2; that checkpoint."""
     deadline = time.time() + timeout
     while time.time() < deadline:
         if proc.poll() is not None:
             pytest.fail(f"training ended before it could be killed:\n{proc.stdout.read()[-3000:]}")
-        if last.is_file():
+        if (last.parent.parent / "paused").is_file():
             ck = read_checkpoint(last)
-            if ck["epoch"] == 1 and ck["iteration"] >= 2:
-                return ck
+            assert ck["epoch"] == 1 and ck["iteration"] >= 2
+            return ck
         time.sleep(0.05)
     pytest.fail("no mid-epoch checkpoint appeared")
 
@@ -59,7 +81,7 @@ def test_sigkill_mid_epoch_then_resume_ends_like_an_uninterrupted_run(tiny_data,
             "--save-period-iters", "1", "--conv-kernel", "direct", "--out", str(tmp_path)]
     straight_log = open(tmp_path / "straight.log", "w")
     straight = gnv2_train(*args, "--name", "straight", log=straight_log)  # the same command, never interrupted
-    proc = gnv2_train(*args, "--name", "run")
+    proc = gnv2_train(*args, "--name", "run", pause_mid_epoch=True)
     run = tmp_path / "run"
     try:
         wait_for_mid_epoch_checkpoint(proc, run / "weights" / "last.pt")
