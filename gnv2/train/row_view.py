@@ -30,12 +30,17 @@ def row_conv_as_column(x: torch.Tensor, weight: torch.Tensor, pad_w: int) -> tor
     return y.permute(0, 2, 3, 1).reshape(n, h, y.shape[2], c).permute(0, 3, 1, 2)
 
 
-def row_view_eligible(conv: nn.Module) -> bool:
-    """1 x k (k > 1) depthwise, stride 1, no dilation, no bias, zero padding with none along H."""
+def is_row_depthwise(conv: nn.Module) -> bool:
+    """1 x k (k > 1) depthwise, stride 1, no dilation, no bias, zero padding given per side."""
     return (isinstance(conv, nn.Conv2d) and conv.kernel_size[0] == 1 and conv.kernel_size[1] > 1
             and conv.groups == conv.in_channels == conv.out_channels and conv.stride == (1, 1)
             and conv.dilation == (1, 1) and conv.bias is None and conv.padding_mode == "zeros"
-            and isinstance(conv.padding, tuple) and conv.padding[0] == 0)
+            and isinstance(conv.padding, tuple))
+
+
+def row_view_eligible(conv: nn.Module) -> bool:
+    """A row depthwise conv with no padding along H (the view's rows are one pixel high)."""
+    return is_row_depthwise(conv) and conv.padding[0] == 0
 
 
 def takes_row_view(conv: nn.Conv2d, x: torch.Tensor) -> bool:

@@ -27,7 +27,7 @@ k x 1 conv of their rows' view (``gnv2.train.row_view``), so this set changes on
 import torch
 from torch import nn
 
-from gnv2.train.row_view import RowViewConv2d, takes_row_view
+from gnv2.train.row_view import RowViewConv2d, is_row_depthwise, takes_row_view
 
 
 def winograd_available() -> bool:
@@ -118,11 +118,8 @@ class RowDepthwiseConv2d(RowViewConv2d):
 
 
 def row_depthwise_eligible(conv: nn.Module) -> bool:
-    """1 x k (k > 1) depthwise, stride 1, no dilation, no bias, zero padding, on the CPU."""
-    return (isinstance(conv, nn.Conv2d) and conv.kernel_size[0] == 1 and conv.kernel_size[1] > 1
-            and conv.groups == conv.in_channels == conv.out_channels and conv.stride == (1, 1)
-            and conv.dilation == (1, 1) and conv.bias is None and conv.padding_mode == "zeros"
-            and isinstance(conv.padding, tuple) and conv.weight.device.type == "cpu")
+    """A row depthwise conv (``gnv2.train.row_view.is_row_depthwise``) on the CPU."""
+    return is_row_depthwise(conv) and conv.weight.device.type == "cpu"
 
 
 def winograd_eligible(conv: nn.Module) -> bool:

@@ -22,7 +22,7 @@ cache_dir: null        # optional dataloader cache folder
 sync_bn: false         # convert BatchNorm to SyncBatchNorm under DDP
 amp: true              # mixed precision: FP16 on CUDA, BF16 on a CPU with native BF16 (amx_bf16/avx512_bf16)
 bf16_norm: bf16        # under BF16 autocast: BatchNorm in bf16 (the fastest step) or fp32 (with the activation after it;
-                       # yolov8n learned closer to FP32 on synth240, GNV2 worse on the demo's budget); strided grouped convs fp32
+                       # yolov8n learned closer to FP32 on synth240, GNV2 worse on the demo's budget); strided dw fp32
 channels_last: true    # channels_last activations (CPU and CUDA; the model's weights too on CUDA)
 cache: auto            # decoded training/val images in RAM: auto = when they take <= 1/4 of available memory; ram; none
 conv_kernel: direct    # CPU training convs: direct (oneDNN; the same bits every run); row-depthwise (1xk depthwise weight
