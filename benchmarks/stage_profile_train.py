@@ -102,8 +102,7 @@ def main():
     from gnv2.models import build_model
     from gnv2.train import keep_freed_memory
     from gnv2.train.amp import prepare
-    from gnv2.train.row_view import use_row_view
-    from gnv2.train.wide_batchnorm import use_wide_batchnorm
+    from gnv2.train.kernel_choice import use_layout_views
     from gnv2.utils.defaults import load_defaults
 
     keep_freed_memory()
@@ -118,10 +117,7 @@ def main():
     for name in a.models:
         torch.manual_seed(0)
         model = build_model(name, nc=2).train()
-        if not a.stock_batchnorm:
-            use_wide_batchnorm(model)  # as gnv2 train does
-        if not a.stock_row_conv:
-            use_row_view(model)  # as gnv2 train does
+        use_layout_views(model, wide_batchnorm=not a.stock_batchnorm, row_view=not a.stock_row_conv)  # as gnv2 train
         prepare(model, "bf16" if a.bf16 else "fp32", load_defaults()["bf16_norm"])  # as gnv2 train does
         if a.channels_last:
             model = model.to(memory_format=torch.channels_last)

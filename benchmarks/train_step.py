@@ -60,11 +60,9 @@ def worker(a):
     from gnv2.models import build_model
     from gnv2.train.amp import GroupedConvFP32, autocast, float_predictions, prepare
     from gnv2.train.ema import ModelEMA
-    from gnv2.train.kernel_choice import apply_kernels, kernel_set
+    from gnv2.train.kernel_choice import apply_kernels, kernel_set, use_layout_views
     from gnv2.train.loss import build_loss
     from gnv2.train.optim import build_optimizer
-    from gnv2.train.row_view import use_row_view
-    from gnv2.train.wide_batchnorm import use_wide_batchnorm
     from gnv2.utils.defaults import load_defaults
 
     torch.manual_seed(0)
@@ -75,10 +73,7 @@ def worker(a):
         images = images.contiguous(memory_format=torch.channels_last)
     choice = kernel_set(a.conv_kernel, "cpu")
     apply_kernels(model, choice)
-    if not a.stock_batchnorm:
-        use_wide_batchnorm(model)  # as gnv2 train
-    if not a.stock_row_conv:
-        use_row_view(model)  # as gnv2 train
+    use_layout_views(model, wide_batchnorm=not a.stock_batchnorm, row_view=not a.stock_row_conv)  # as gnv2 train
     precision, _, norm = a.precision.partition("-")  # 'bf16-fp32norm': bf16_norm: fp32 (BatchNorm in FP32)
     prepare(model, precision, "fp32" if norm == "fp32norm" else load_defaults()["bf16_norm"])  # as gnv2 train
     if a.stock_row_conv and precision == "bf16":  # before gnv2.train.row_view: every grouped conv in FP32 under BF16
@@ -135,8 +130,9 @@ def main():
                     help="also time each precision with PyTorch's own BatchNorm kernels ('stock-bn' rows: the step "
                          "before gnv2.train.wide_batchnorm), in the same rounds")
     ap.add_argument("--stock-row-conv", action="store_true",
-                    help="also time each precision as before gnv2.train.row_view ('stock-row' rows, in the same rounds): "
-                         "the 1xk depthwise convs on PyTorch's own path and, under BF16, every grouped conv in FP32")
+                    help="also time each precision as before gnv2.train.row_view ('stock-row' rows, in the same "
+                         "rounds): the 1xk depthwise convs on PyTorch's own path and, under BF16, every grouped conv "
+                         "in FP32")
     ap.add_argument("--precision", default="fp32", help=argparse.SUPPRESS)
     ap.add_argument("--worker", action="store_true", help=argparse.SUPPRESS)
     ap.add_argument("--model", help=argparse.SUPPRESS)

@@ -10,7 +10,9 @@ function of the config and the device: the same command trains with the same ker
 and a resumed run applies exactly the set its checkpoint records.
 """
 
+from gnv2.train.row_view import use_row_view
 from gnv2.train.train_kernels import use_direct_kernels, use_train_kernels, winograd_available
+from gnv2.train.wide_batchnorm import use_wide_batchnorm
 from gnv2.utils.errors import ConfigError
 
 KERNEL_SETS = {  # name -> keywords of use_train_kernels
@@ -37,6 +39,13 @@ def apply_kernels(model, name: str) -> dict:
     """Switch ``model`` to kernel set ``name``; {kernel: number of convs switched}."""
     use_direct_kernels(model)
     return use_train_kernels(model, **KERNEL_SETS[name])
+
+
+def use_layout_views(model, wide_batchnorm: bool = True, row_view: bool = True) -> tuple:
+    """The reformulations every training run takes after its kernel set, each a pure function of a map's layout
+    (``gnv2.train.wide_batchnorm``, ``gnv2.train.row_view``); (BatchNorms, row convs) switched. The flags exist
+    for the benchmarks that time the step without one of them."""
+    return (use_wide_batchnorm(model) if wide_batchnorm else 0), (use_row_view(model) if row_view else 0)
 
 
 def describe(name: str, counts: dict) -> str:

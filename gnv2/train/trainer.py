@@ -33,9 +33,9 @@ from gnv2.train.early_stop import EarlyStop
 from gnv2.train.ema import ModelEMA, unwrap
 from gnv2.train.distill import build_distiller
 from gnv2.train.loss import build_loss
-from gnv2.train.kernel_choice import apply_kernels, describe, kernel_set
-from gnv2.train.row_view import describe_row_view, use_row_view
-from gnv2.train.wide_batchnorm import describe_wide, use_wide_batchnorm
+from gnv2.train.kernel_choice import apply_kernels, describe, kernel_set, use_layout_views
+from gnv2.train.row_view import describe_row_view
+from gnv2.train.wide_batchnorm import describe_wide
 from gnv2.train.optim import (accumulation_steps, apply_warmup, auto_recipe, build_optimizer, build_scheduler,
                               lr_lambda, scaled_weight_decay, warmup_iters)
 from gnv2.train.records import LOSS_NAMES, RunFolder, epoch_row, next_run_dir
@@ -146,8 +146,7 @@ class Trainer:
         self.cfg.update(chosen)
         self.cfg["conv_kernel"] = kernel_set(self.cfg["conv_kernel"], self.device.type)
         counts = apply_kernels(model, self.cfg["conv_kernel"])
-        wide_norms = use_wide_batchnorm(model)  # a layout fact of each map, not a choice (gnv2.train.wide_batchnorm)
-        row_views = use_row_view(model)  # likewise (gnv2.train.row_view)
+        wide_norms, row_views = use_layout_views(model)  # layout facts of each map, not choices
         self.precision = train_precision(self.cfg["amp"], self.device.type)  # gnv2.train.amp: a CPU fact
         if self.dist.is_main:
             if reason:
