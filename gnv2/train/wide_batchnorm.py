@@ -18,11 +18,17 @@ forms (``training=False``: no reduction over the batch) compute on the wide view
   ``nn.BatchNorm2d`` does (momentum, unbiased variance, ``num_batches_tracked``).
 - backward: the inference backward with the same statistics gives the per-copy sums of ``dy`` and
   ``dy * xhat`` (the bias and weight gradients, combined); the input gradient is then
-  ``w * invstd * dy + k1 * x + k0`` per channel (the last two: the terms the batch statistics add).
+  ``a * dy + k * (x - mean) + c`` per channel (``a = w * invstd``; the last two: the terms the batch
+  statistics add), in two passes: the inference kernel computes ``k * (x - mean) + c`` (an affine map of x
+  with the same mean and variance), then one ``addcmul_`` adds ``a * dy``.
 
 A BF16 map (what a dense conv hands BatchNorm under autocast) is normalised the same way with FP32
-statistics, FP32 parameter gradients and FP32 arithmetic for the input gradient, rounded to BF16 once at
-the end, as the stock kernel rounds its output. Outputs and gradients equal ``F.batch_norm``'s to float
+statistics and FP32 parameter gradients; its input gradient is computed in BF16 storage (each pass
+reads and writes BF16 and computes in FP32 inside, as ATen's BF16 kernels do): the statistics' term rounded
+once, then ``a`` (rounded to BF16) times ``dy`` added and rounded again, within the rounding that ``dy``
+already carries. FP32 arithmetic on FP32 copies moved 1.5x the bytes of the FP32 path and made the BF16
+backward slower than the FP32 one (GNV2's backbone, b8 @ 320: 51 ms of BatchNorm backward against 39 ms;
+27 ms now, AMD EPYC, Zen 5). Outputs and gradients equal ``F.batch_norm``'s to float
 rounding (the sums run in another order; ``tests/train/test_wide_batchnorm.py`` states the bound);
 parameters, buffers and state_dict are the module's own. The choice is a pure function of the map's shape and layout (maps under ``MIN_PIXELS`` pixels,
 where the view's fixed cost outweighs the gain, keep the stock kernel), never a timing.
@@ -90,14 +96,12 @@ class _WideBatchNorm(torch.autograd.Function):
         _, dw_p, db_p = torch.ops.aten.native_batch_norm_backward(  # the per-copy sums only: one read of dy and x
             dyw, xw, w, m, v, None, None, False, ctx.eps, [False, True, True])
         dw, db = dw_p.view(g, c).sum(0), db_p.view(g, c).sum(0)
-        invstd = (var + ctx.eps).rsqrt()
-        a = weight * invstd
-        k1 = a * invstd * dw / -count
-        k0 = a * db / -count - k1 * mean
-        a, k1, k0 = torch.stack((a, k1, k0)).repeat(1, g).view(3, 1, -1, 1, 1).unbind(0)
-        grad_x = torch.addcmul(k0, dyw, a)  # a * dy + k0, then + k1 * x: two passes over the map, in FP32
-        grad_x = _channels_last(grad_x).addcmul_(xw, k1)
-        return _narrow(grad_x.to(x.dtype), c), dw, db, None, None, None, None
+        a = weight * (var + ctx.eps).rsqrt()
+        kx, c0, a = torch.stack((a * dw / -count, a * db / -count, a)).repeat(1, g).unbind(0)
+        # k * (x - mean) + c as inference BatchNorm of x (weight k * sqrt(var + eps)), in x's dtype; then + a * dy
+        grad_x = _channels_last(torch.native_batch_norm(xw, kx, c0, m, v, False, 0.0, ctx.eps)[0])
+        grad_x.addcmul_(dyw, a.to(x.dtype).view(1, -1, 1, 1))  # one dtype: ATen's vectorised kernel
+        return _narrow(grad_x, c), dw, db, None, None, None, None
 
 
 def wide_eligible(bn: nn.BatchNorm2d, x: torch.Tensor) -> bool:

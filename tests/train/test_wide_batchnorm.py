@@ -69,7 +69,8 @@ def test_wide_batchnorm_equals_stock(c, hw, momentum):
 @pytest.mark.parametrize("c", [8, 36])
 def test_wide_batchnorm_bf16_is_as_close_to_fp32_as_the_stock_kernel(c):
     """A BF16 map (what dense convs hand BatchNorm under autocast): the output and input gradient are BF16
-    roundings of the FP32 result, as the stock kernel's; the statistics and parameter gradients stay FP32."""
+    values within BF16 rounding of the FP32 result, as the stock kernel's; the statistics and parameter
+    gradients stay FP32."""
     reference, wide = stock_and_wide(c)
     stock = copy.deepcopy(reference)
     x = channels_last(torch.randn(4, c, 16, 32) * 3 + 1.5).bfloat16()
@@ -79,7 +80,8 @@ def test_wide_batchnorm_bf16_is_as_close_to_fp32_as_the_stock_kernel(c):
     got, base = step(wide, x, dy), step(stock, x, dy)
     assert got["y"].dtype == got["dx"].dtype == torch.bfloat16
     assert wide.running_var.dtype == wide.weight.grad.dtype == torch.float32
-    for key in ("y", "dx"):  # BF16 spacing is 2^-8 relative; both kernels round once from FP32
+    for key in ("y", "dx"):  # BF16 spacing is 2^-8 relative; the stock kernel rounds once from FP32, the
+        # wide input gradient twice (its statistics term, then the sum with a * dy): 2.8-3.6e-3 against 1.8-2.1e-3
         assert_close_rel(got[key].float(), want[key], key, bound=2 ** -7)
         assert_close_rel(base[key].float(), want[key], key, bound=2 ** -7)
     for key in ("dw", "db", "running_mean", "running_var"):
