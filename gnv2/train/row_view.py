@@ -9,8 +9,9 @@ A channels-last (N, C, H, W) map is an (N, H, W, C) array in memory, which is al
 (N*H, C, W, 1) map: each image row becomes an image whose pixels run down a column. A 1 x k conv of the
 first (padding p along W) is the k x 1 conv of the second (padding p along its H) with the transposed
 kernel, so the forward, the input gradient and the weight gradient are the k x 1 kernels of the same
-library on the same memory: no copy. Outputs and input gradients come out bit for bit as the 1 x k
-kernel's (measured FP32 and BF16); the weight gradient sums the same products in another order (FP32
+library on the same memory: no copy. Only the weight gradient takes the view (``_RowConv``): the 1 x k
+forward and input gradient are faster than the view's, so outputs and input gradients are the stock conv's
+bit for bit (in-process A/B of GNV2 training steps against the view for all three: 0.98x FP32, 0.99x BF16); the weight gradient sums the same products in another order (FP32
 relative difference ~1e-5 on a sum over 51 200 pixels; ``tests/train/test_row_view.py`` states the bound).
 Only the class changes (parameters, state_dict and hooks are the conv's own), and the choice is a pure
 function of the map's layout, never a timing: NCHW maps, evaluation and export run the plain conv.
@@ -21,13 +22,55 @@ import torch.nn.functional as F
 from torch import nn
 
 
+def rows_view(x: torch.Tensor) -> torch.Tensor:
+    """The channels-last (N*H, C, W, 1) view of the channels-last map ``x`` (N, C, H, W): the same memory."""
+    n, c, h, w = x.shape
+    return x.permute(0, 2, 3, 1).reshape(n * h, w, 1, c).permute(0, 3, 1, 2)
+
+
 def row_conv_as_column(x: torch.Tensor, weight: torch.Tensor, pad_w: int) -> torch.Tensor:
     """The depthwise 1 x k conv (stride 1, padding ``pad_w`` along W) of the channels-last map ``x``,
     computed as the k x 1 conv of its (N*H, C, W, 1) view; the output is channels-last (N, C, H, W')."""
-    n, c, h, w = x.shape
-    rows = x.permute(0, 2, 3, 1).reshape(n * h, w, 1, c).permute(0, 3, 1, 2)
-    y = F.conv2d(rows, weight.transpose(2, 3), None, 1, (pad_w, 0), 1, c)
+    n, c, h, _ = x.shape
+    y = F.conv2d(rows_view(x), weight.transpose(2, 3), None, 1, (pad_w, 0), 1, c)
     return y.permute(0, 2, 3, 1).reshape(n, h, y.shape[2], c).permute(0, 3, 1, 2)
+
+
+class _RowConv(torch.autograd.Function):
+    """The 1 x k depthwise conv with its weight gradient taken through the rows' view.
+
+    Only the weight gradient is slow in the 1 x k kernels: their forward and input gradient are faster than
+    the view's k x 1 ones (8x72x80x80: 0.68 / 0.67 against 0.97 / 1.02 ms FP32, 0.22 / 0.28 against
+    0.81 / 0.85 ms BF16), so those run on the map itself and match the stock conv bit for bit."""
+
+    @staticmethod
+    def forward(ctx, x, weight, pad_w):
+        ctx.save_for_backward(x, weight)
+        ctx.pad_w = pad_w
+        return F.conv2d(x, weight, None, 1, (0, pad_w), 1, x.shape[1])
+
+    @staticmethod
+    def backward(ctx, dy):
+        x, weight = ctx.saved_tensors
+        c, pad_w, conv_backward = x.shape[1], ctx.pad_w, torch.ops.aten.convolution_backward
+        dy = dy.contiguous(memory_format=torch.channels_last)
+        dx = dw = None
+        if ctx.needs_input_grad[0]:
+            dx = conv_backward(dy, x, weight, None, [1, 1], [0, pad_w], [1, 1], False, [0, 0], c,
+                               [True, False, False])[0]
+        if ctx.needs_input_grad[1]:
+            dw = conv_backward(rows_view(dy), rows_view(x), weight.transpose(2, 3), None, [1, 1], [pad_w, 0],
+                               [1, 1], False, [0, 0], c, [False, True, False])[1].transpose(2, 3)
+        return dx, dw, None
+
+
+def row_conv(x: torch.Tensor, weight: torch.Tensor, pad_w: int) -> torch.Tensor:
+    """The depthwise 1 x k conv of a channels-last training map, in the dtype autocast would run it in."""
+    if torch.is_autocast_enabled(x.device.type):
+        dtype = torch.get_autocast_dtype(x.device.type)
+        x, weight = x.to(dtype), weight.to(dtype)
+    with torch.autocast(x.device.type, enabled=False):
+        return _RowConv.apply(x, weight, pad_w)
 
 
 def is_row_depthwise(conv: nn.Module) -> bool:
@@ -55,7 +98,7 @@ class RowViewConv2d(nn.Conv2d):
 
     def forward(self, x):
         if takes_row_view(self, x):
-            return row_conv_as_column(x, self.weight, self.padding[1])
+            return row_conv(x, self.weight, self.padding[1])
         return super().forward(x)
 
 

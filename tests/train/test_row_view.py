@@ -58,8 +58,8 @@ def test_row_view_equals_the_stock_conv(c, k, pad, hw):
     want, got = run(stock, x, dy), run(view, x, dy)
     assert got["y"].shape == want["y"].shape and got["y"].is_contiguous(memory_format=torch.channels_last)
     assert got["dx"].is_contiguous(memory_format=torch.channels_last)
-    for name in want:
-        assert_close_rel(got[name], want[name], name)
+    assert torch.equal(got["y"], want["y"]) and torch.equal(got["dx"], want["dx"])  # the 1 x k kernels' own
+    assert_close_rel(got["dw"], want["dw"], "dw")  # through the view: the same sums in another order
 
 
 def test_row_view_under_bf16_autocast_is_as_close_to_the_exact_result_as_bf16_allows():
