@@ -13,7 +13,7 @@ are those of its g copies combined (the same count each: mean of the means, law 
 the normalisation and the gradients are per-channel affine maps of x and dy, which the kernels' inference
 forms (``training=False``: no reduction over the batch) compute on the wide view at full speed:
 
-- forward: per-copy mean and variance (the training kernel on the wide view), combined; then the output
+- forward: per-copy mean and variance of the wide view (one read), combined; then the output
   as inference BatchNorm with the combined statistics; the running statistics updated as
   ``nn.BatchNorm2d`` does (momentum, unbiased variance, ``num_batches_tracked``).
 - backward: the inference backward with the same statistics gives the per-copy sums of ``dy`` and
@@ -65,15 +65,19 @@ def _channels_last(t):
     return t.contiguous(memory_format=torch.channels_last)
 
 
-def wide_stats(x, g, eps):
-    """(mean, biased variance) per channel of ``x``, from the training kernel's per-copy statistics of its
-    wide view (which it reports as 1 / sqrt(var + eps))."""
+def wide_stats(x, g):
+    """(mean, biased variance) per channel of ``x``, from the per-copy statistics of its wide view.
+
+    ``batch_norm_update_stats`` reads the map once and writes nothing else (the training kernel also writes a
+    normalised map, which the output pass would discard): 0.37 against 0.98 ms for 8x24x160x160 FP32, 0.27
+    against 0.46 ms for 8x72x80x80 BF16. Its running-statistics arguments are FP32 scratch (momentum 0),
+    which makes its statistics FP32 for a BF16 map too."""
     c = x.shape[1]
-    unit = torch.ones(2, c * g, dtype=torch.float32)  # FP32 affine parameters: FP32 statistics from a BF16 map too
-    _, mean_p, invstd_p = torch.native_batch_norm(_wide(x, g), unit[0], unit[1], None, None, True, 0.0, eps)
-    mean_p, var_eps_p = mean_p.view(g, c), invstd_p.pow(-2).view(g, c)
+    scratch = torch.zeros(2, c * g, dtype=torch.float32)
+    mean_p, var_p = torch.batch_norm_update_stats(_wide(x, g), scratch[0], scratch[1], 0.0)
+    mean_p, var_p = mean_p.view(g, c), var_p.view(g, c)
     mean = mean_p.mean(0)
-    return mean, var_eps_p.mean(0) - eps + (mean_p - mean).pow(2).mean(0)
+    return mean, var_p.mean(0) + (mean_p - mean).pow(2).mean(0)
 
 
 class _WideBatchNorm(torch.autograd.Function):
@@ -127,7 +131,7 @@ class WideBatchNorm2d(nn.BatchNorm2d):
         momentum = 1.0 / float(self.num_batches_tracked) if self.momentum is None else self.momentum
         g = widen_factor(x.shape[1])
         with torch.no_grad():
-            mean, var = wide_stats(x.detach(), g, self.eps)
+            mean, var = wide_stats(x.detach(), g)
             count = x.numel() // x.shape[1]
             self.running_mean.mul_(1 - momentum).add_(mean, alpha=momentum)
             self.running_var.mul_(1 - momentum).add_(var * (count / max(count - 1, 1)), alpha=momentum)
