@@ -10,6 +10,7 @@ function of the config and the device: the same command trains with the same ker
 and a resumed run applies exactly the set its checkpoint records.
 """
 
+from gnv2.train.global_pool import use_channels_last_pool_grads
 from gnv2.train.row_view import use_row_view
 from gnv2.train.train_kernels import use_direct_kernels, use_train_kernels, winograd_available
 from gnv2.train.wide_batchnorm import use_wide_batchnorm
@@ -43,8 +44,10 @@ def apply_kernels(model, name: str) -> dict:
 
 def use_layout_views(model, wide_batchnorm: bool = True, row_view: bool = True) -> tuple:
     """The reformulations every training run takes after its kernel set, each a pure function of a map's layout
-    (``gnv2.train.wide_batchnorm``, ``gnv2.train.row_view``); (BatchNorms, row convs) switched. The flags exist
-    for the benchmarks that time the step without one of them."""
+    (``gnv2.train.wide_batchnorm``, ``gnv2.train.row_view``, and the global pools' channels-last gradients of
+    ``gnv2.train.global_pool``, which change no value); (BatchNorms, row convs) switched. The flags exist for the
+    benchmarks that time the step without one of them."""
+    use_channels_last_pool_grads(model)
     return (use_wide_batchnorm(model) if wide_batchnorm else 0), (use_row_view(model) if row_view else 0)
 
 
