@@ -52,13 +52,16 @@ def widen_factor(channels: int) -> int:
 
 
 def _wide(x, g):
+    """The (N, g*C, H, W/g) view of the dense channels-last map ``x`` (one view op: the step makes ~60 a BatchNorm)."""
     n, c, h, w = x.shape
-    return x.permute(0, 2, 3, 1).reshape(n, h, w // g, c * g).permute(0, 3, 1, 2)
+    return x.as_strided((n, c * g, h, w // g), (h * w * c, 1, w * c, c * g))
 
 
 def _narrow(y, c):
+    """The (N, C, H, W) view of the dense channels-last wide map ``y``."""
     n, cg, h, wg = y.shape
-    return y.permute(0, 2, 3, 1).reshape(n, h, wg * (cg // c), c).permute(0, 3, 1, 2)
+    w = wg * (cg // c)
+    return y.as_strided((n, c, h, w), (h * w * c, 1, w * c, c))
 
 
 def _channels_last(t):
@@ -75,37 +78,34 @@ def wide_stats(x, g):
     c = x.shape[1]
     scratch = torch.zeros(2, c * g, dtype=torch.float32)
     mean_p, var_p = torch.batch_norm_update_stats(_wide(x, g), scratch[0], scratch[1], 0.0)
-    mean_p, var_p = mean_p.view(g, c), var_p.view(g, c)
-    mean = mean_p.mean(0)
-    return mean, var_p.mean(0) + (mean_p - mean).pow(2).mean(0)
+    between, mean = torch.var_mean(mean_p.view(g, c), 0, correction=0)  # law of total variance, equal counts
+    return mean, var_p.view(g, c).mean(0) + between
 
 
 class _WideBatchNorm(torch.autograd.Function):
     @staticmethod
     def forward(ctx, x, weight, bias, mean, var, eps, g):
-        c = x.shape[1]
         w, b, m, v = torch.stack((weight, bias, mean, var)).repeat(1, g).unbind(0)  # one repeat: tiled
         y = torch.native_batch_norm(_wide(x, g), w, b, m, v, False, 0.0, eps)[0]
-        ctx.save_for_backward(x, weight, mean, var)
+        ctx.save_for_backward(x, weight, var, m, v)  # the tiled statistics too: fewer small ops backward
         ctx.eps, ctx.g = eps, g
-        return _narrow(_channels_last(y), c)
+        return _narrow(_channels_last(y), x.shape[1])
 
     @staticmethod
     def backward(ctx, dy):
-        x, weight, mean, var = ctx.saved_tensors
+        x, weight, var, m, v = ctx.saved_tensors
         g, c = ctx.g, x.shape[1]
         count = x.numel() // c
         xw, dyw = _wide(x, g), _wide(_channels_last(dy), g)
-        w, m, v = torch.stack((weight, mean, var)).repeat(1, g).unbind(0)
         _, dw_p, db_p = torch.ops.aten.native_batch_norm_backward(  # the per-copy sums only: one read of dy and x
-            dyw, xw, w, m, v, None, None, False, ctx.eps, [False, True, True])
-        dw, db = dw_p.view(g, c).sum(0), db_p.view(g, c).sum(0)
+            dyw, xw, None, m, v, None, None, False, ctx.eps, [False, True, True])
+        sums = torch.stack((dw_p, db_p)).view(2, g, c).sum(1)  # (weight, bias) gradients
         a = weight * (var + ctx.eps).rsqrt()
-        kx, c0, a = torch.stack((a * dw / -count, a * db / -count, a)).repeat(1, g).unbind(0)
+        kx, c0, a = torch.cat((sums * (a / -count), a[None])).repeat(1, g).unbind(0)
         # k * (x - mean) + c as inference BatchNorm of x (weight k * sqrt(var + eps)), in x's dtype; then + a * dy
         grad_x = _channels_last(torch.native_batch_norm(xw, kx, c0, m, v, False, 0.0, ctx.eps)[0])
         grad_x.addcmul_(dyw, a.to(x.dtype).view(1, -1, 1, 1))  # one dtype: ATen's vectorised kernel
-        return _narrow(grad_x, c), dw, db, None, None, None, None
+        return _narrow(grad_x, c), sums[0], sums[1], None, None, None, None
 
 
 def wide_eligible(bn: nn.BatchNorm2d, x: torch.Tensor) -> bool:
@@ -131,10 +131,10 @@ class WideBatchNorm2d(nn.BatchNorm2d):
         momentum = 1.0 / float(self.num_batches_tracked) if self.momentum is None else self.momentum
         g = widen_factor(x.shape[1])
         with torch.no_grad():
-            mean, var = wide_stats(x.detach(), g)
+            mean, var = wide_stats(x, g)
             count = x.numel() // x.shape[1]
-            self.running_mean.mul_(1 - momentum).add_(mean, alpha=momentum)
-            self.running_var.mul_(1 - momentum).add_(var * (count / max(count - 1, 1)), alpha=momentum)
+            self.running_mean.lerp_(mean, momentum)
+            self.running_var.lerp_(var * (count / max(count - 1, 1)), momentum)
         return _WideBatchNorm.apply(x, self.weight, self.bias, mean, var, self.eps, g)
 
 
