@@ -94,13 +94,16 @@ def fp32_grouped(conv: nn.Module) -> bool:
 
 def grouped_convs_in_fp32(model, precision: str) -> int:
     """Under 'bf16', every strided plain grouped ``nn.Conv2d`` of ``model`` (``fp32_grouped``) becomes a
-    GroupedConvFP32 (only its class changes, as gnv2.train.train_kernels does); how many. Convs of a named
-    fast kernel set keep their class."""
+    GroupedConvFP32 (only its class changes, as gnv2.train.train_kernels does), the 3x3 stride-2 depthwise
+    ones its BF16 subclass of ``gnv2.train.strided_depthwise`` (FP32 only on NCHW maps); how many. Convs of a
+    named fast kernel set keep their class."""
     if precision != "bf16":
         return 0
+    from gnv2.train.strided_depthwise import StridedDepthwiseBF16, bf16_strided_depthwise  # it subclasses ours
+
     grouped = [m for m in model.modules() if fp32_grouped(m)]
     for m in grouped:
-        m.__class__ = GroupedConvFP32
+        m.__class__ = StridedDepthwiseBF16 if bf16_strided_depthwise(m) else GroupedConvFP32
     return len(grouped)
 
 
@@ -123,7 +126,8 @@ def float_predictions(preds):
 def describe(precision: str, amp: bool, device_type: str, bf16_norm: str) -> str:
     """One line for the log: the precision that runs, and why when amp was asked for but is not used."""
     if precision == "bf16":
-        return (f"precision: bf16 (dense and stride-1 grouped convs bf16; strided grouped convs fp32; "
+        return (f"precision: bf16 (dense, stride-1 grouped and 3x3 stride-2 depthwise convs bf16; other strided "
+                f"grouped convs fp32; "
                 f"BatchNorm {str(bf16_norm).lower()})")
     if precision != "fp32" or not amp:
         return f"precision: {precision}" + ("" if amp else " (amp off)")

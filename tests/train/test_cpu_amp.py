@@ -203,7 +203,8 @@ def test_forced_bf16_runs_the_forward_in_bf16_and_keeps_bn_loss_assigner_and_ema
 
     assert yaml.safe_load((run / "args.yaml").read_text())["precision"] == "bf16"
     printed = capsys.readouterr()
-    assert ("precision: bf16 (dense and stride-1 grouped convs bf16; strided grouped convs fp32; BatchNorm fp32)"
+    assert ("precision: bf16 (dense, stride-1 grouped and 3x3 stride-2 depthwise convs bf16; other strided grouped "
+            "convs fp32; BatchNorm fp32)"
             in printed.out + printed.err)
     assert grouped_calls == ["bf16"]  # the trainer prepared the model for its precision
     steps = 32 // TINY["batch"]
