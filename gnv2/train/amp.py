@@ -84,6 +84,15 @@ class GroupedConvFP32(nn.Conv2d):
         return super().forward(x)
 
 
+def autocast_operands(x, weight):
+    """``x`` and ``weight`` in the dtype the active autocast would run a conv in (unchanged outside autocast),
+    for a conv computed by a custom autograd Function with autocast off."""
+    if torch.is_autocast_enabled(x.device.type):
+        dtype = torch.get_autocast_dtype(x.device.type)
+        return x.to(dtype), weight.to(dtype)
+    return x, weight
+
+
 def fp32_grouped(conv: nn.Module) -> bool:
     """A grouped conv that computes in FP32 under BF16: the strided ones. oneDNN's BF16 depthwise kernels
     are fast at stride 1 (8x36x80x80 3x3: forward, input and weight gradient 0.16 / 0.21 / 0.19 ms against

@@ -14,6 +14,8 @@ import torch
 import torch.nn.functional as F
 from torch import nn
 
+from gnv2.train.layout import channels_last_cpu_map
+
 
 class _GlobalMean(torch.autograd.Function):
     @staticmethod
@@ -33,9 +35,8 @@ def _global(pool: nn.AdaptiveAvgPool2d) -> bool:
 
 
 def takes_channels_last_grad(x: torch.Tensor) -> bool:
-    """A training step's 4-D channels-last CPU map (not also NCHW-contiguous) that needs a gradient."""
-    return (torch.is_grad_enabled() and x.requires_grad and x.device.type == "cpu" and x.dim() == 4
-            and x.is_contiguous(memory_format=torch.channels_last) and not x.is_contiguous())
+    """A training step's channels-last CPU map that needs a gradient."""
+    return torch.is_grad_enabled() and x.requires_grad and channels_last_cpu_map(x)
 
 
 class GlobalAvgPoolCL(nn.AdaptiveAvgPool2d):

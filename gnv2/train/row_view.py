@@ -21,19 +21,14 @@ import torch
 import torch.nn.functional as F
 from torch import nn
 
+from gnv2.train.amp import autocast_operands
+from gnv2.train.layout import channels_last_cpu_map
+
 
 def rows_view(x: torch.Tensor) -> torch.Tensor:
     """The channels-last (N*H, C, W, 1) view of the channels-last map ``x`` (N, C, H, W): the same memory."""
     n, c, h, w = x.shape
     return x.permute(0, 2, 3, 1).reshape(n * h, w, 1, c).permute(0, 3, 1, 2)
-
-
-def row_conv_as_column(x: torch.Tensor, weight: torch.Tensor, pad_w: int) -> torch.Tensor:
-    """The depthwise 1 x k conv (stride 1, padding ``pad_w`` along W) of the channels-last map ``x``,
-    computed as the k x 1 conv of its (N*H, C, W, 1) view; the output is channels-last (N, C, H, W')."""
-    n, c, h, _ = x.shape
-    y = F.conv2d(rows_view(x), weight.transpose(2, 3), None, 1, (pad_w, 0), 1, c)
-    return y.permute(0, 2, 3, 1).reshape(n, h, y.shape[2], c).permute(0, 3, 1, 2)
 
 
 class _RowConv(torch.autograd.Function):
@@ -66,9 +61,7 @@ class _RowConv(torch.autograd.Function):
 
 def row_conv(x: torch.Tensor, weight: torch.Tensor, pad_w: int) -> torch.Tensor:
     """The depthwise 1 x k conv of a channels-last training map, in the dtype autocast would run it in."""
-    if torch.is_autocast_enabled(x.device.type):
-        dtype = torch.get_autocast_dtype(x.device.type)
-        x, weight = x.to(dtype), weight.to(dtype)
+    x, weight = autocast_operands(x, weight)
     with torch.autocast(x.device.type, enabled=False):
         return _RowConv.apply(x, weight, pad_w)
 
@@ -88,8 +81,7 @@ def row_view_eligible(conv: nn.Module) -> bool:
 
 def takes_row_view(conv: nn.Conv2d, x: torch.Tensor) -> bool:
     """A training step's channels-last CPU map (4-D, not also NCHW-contiguous) into a conv with no H padding."""
-    return (conv.padding[0] == 0 and conv.training and torch.is_grad_enabled() and x.device.type == "cpu"
-            and x.dim() == 4 and x.is_contiguous(memory_format=torch.channels_last) and not x.is_contiguous())
+    return conv.padding[0] == 0 and conv.training and torch.is_grad_enabled() and channels_last_cpu_map(x)
 
 
 class RowViewConv2d(nn.Conv2d):

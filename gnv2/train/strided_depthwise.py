@@ -18,7 +18,8 @@ import torch
 import torch.nn.functional as F
 from torch import nn
 
-from gnv2.train.amp import GroupedConvFP32
+from gnv2.train.amp import GroupedConvFP32, autocast_operands
+from gnv2.train.layout import channels_last_cpu_map
 
 
 def bf16_strided_depthwise(conv: nn.Module) -> bool:
@@ -61,9 +62,8 @@ class StridedDepthwiseBF16(GroupedConvFP32):
     FP32 island, and outside autocast the stock conv runs."""
 
     def forward(self, x):
-        if (x.device.type == "cpu" and torch.is_autocast_enabled("cpu") and torch.is_grad_enabled() and x.dim() == 4
-                and x.is_contiguous(memory_format=torch.channels_last) and not x.is_contiguous()):
-            dtype = torch.get_autocast_dtype("cpu")
+        if channels_last_cpu_map(x) and torch.is_autocast_enabled("cpu") and torch.is_grad_enabled():
+            x, weight = autocast_operands(x, self.weight)
             with torch.autocast("cpu", enabled=False):
-                return _StridedDepthwise.apply(x.to(dtype), self.weight.to(dtype))
+                return _StridedDepthwise.apply(x, weight)
         return super().forward(x)

@@ -39,6 +39,8 @@ import math
 import torch
 from torch import nn
 
+from gnv2.train.layout import channels_last_cpu_map
+
 LANES = 16  # FP32 lanes of an AVX-512 vector; on AVX2 (8 lanes) a multiple of 16 is a multiple of 8 as well
 # The wide view's fixed cost (a dozen small ops, ~0.2 ms a step forward and backward) beats the stock kernel's
 # per-pixel tail from about 1500-2000 pixels (N*H*W) on: 8x36x20x20 took 0.76x the stock time, 16x12x32x32 0.28x,
@@ -111,13 +113,12 @@ class _WideBatchNorm(torch.autograd.Function):
 def wide_eligible(bn: nn.BatchNorm2d, x: torch.Tensor) -> bool:
     """Training-mode FP32 or BF16 channels-last CPU map of at least MIN_PIXELS pixels whose width the wide view
     divides, in an affine BatchNorm with running statistics."""
-    if not (bn.training and bn.affine and bn.track_running_stats and x.device.type == "cpu"
-            and x.dtype in (torch.float32, torch.bfloat16) and x.dim() == 4):
+    if not (bn.training and bn.affine and bn.track_running_stats and x.dtype in (torch.float32, torch.bfloat16)
+            and channels_last_cpu_map(x)):
         return False
     n, c, h, w = x.shape
     g = widen_factor(c)
-    return (g > 1 and w % g == 0 and n * h * w >= MIN_PIXELS and x.is_contiguous(memory_format=torch.channels_last)
-            and not x.is_contiguous())
+    return g > 1 and w % g == 0 and n * h * w >= MIN_PIXELS
 
 
 class WideBatchNorm2d(nn.BatchNorm2d):

@@ -9,7 +9,7 @@ from torch import nn
 
 from gnv2.models import build_model
 from gnv2.models.ghostnetv2 import DFCAttention
-from gnv2.train.row_view import RowViewConv2d, describe_row_view, row_conv_as_column, row_view_eligible, use_row_view
+from gnv2.train.row_view import RowViewConv2d, describe_row_view, row_view_eligible, rows_view, use_row_view
 from gnv2.train.train_kernels import RowDepthwiseConv2d, use_direct_kernels, use_train_kernels
 
 # Stated bounds: max |difference| / max |reference| per tensor. The view runs the same products through the
@@ -81,11 +81,14 @@ def test_view_is_the_same_memory_and_the_kernel_the_transposed_one():
     """The rows' view is no copy, and the conv it runs is the transposed kernel down each row (float64)."""
     x = channels_last(torch.randn(2, 4, 3, 8, dtype=torch.float64))
     w = torch.randn(4, 1, 1, 3, dtype=torch.float64)
-    y = row_conv_as_column(x, w, 1)
+    rows = rows_view(x)
+    assert rows.shape == (6, 4, 8, 1) and rows.data_ptr() == x.data_ptr()
+    assert rows.is_contiguous(memory_format=torch.channels_last)
+    y = torch.nn.functional.conv2d(rows, w.transpose(2, 3), None, 1, (1, 0), 1, 4)  # the column conv of the view
+    y = y.permute(0, 2, 3, 1).reshape(2, 3, 8, 4).permute(0, 3, 1, 2)
     pad = torch.nn.functional.pad(x, (1, 1))
     want = sum(pad[..., j:j + 8] * w[:, :, 0, j].view(1, 4, 1, 1) for j in range(3))
     assert torch.allclose(y, want, rtol=1e-12, atol=1e-12)
-    assert x.permute(0, 2, 3, 1).reshape(6, 8, 1, 4).permute(0, 3, 1, 2).data_ptr() == x.data_ptr()
 
 
 @pytest.mark.parametrize("case", ["nchw", "eval", "no_grad"])
