@@ -8,10 +8,11 @@ its horizontal half cost more than the rest of the gate.
 A channels-last (N, C, H, W) map is an (N, H, W, C) array in memory, which is also the channels-last
 (N*H, C, W, 1) map: each image row becomes an image whose pixels run down a column. A 1 x k conv of the
 first (padding p along W) is the k x 1 conv of the second (padding p along its H) with the transposed
-kernel, so the forward, the input gradient and the weight gradient are the k x 1 kernels of the same
-library on the same memory: no copy. Only the weight gradient takes the view (``_RowConv``): the 1 x k
-forward and input gradient are faster than the view's, so outputs and input gradients are the stock conv's
-bit for bit (in-process A/B of GNV2 training steps against the view for all three: 0.98x FP32, 0.99x BF16); the weight gradient sums the same products in another order (FP32
+kernel, so any of the forward, the input gradient and the weight gradient can run as the k x 1 kernel of
+the same library on the same memory: no copy. Only the weight gradient takes the view (``_RowConv``): the
+1 x k forward and input gradient are faster than the view's, so outputs and input gradients are the stock
+conv's bit for bit (in-process A/B of GNV2 training steps against the view for all three: 0.98x FP32,
+0.99x BF16); the weight gradient sums the same products in another order (FP32
 relative difference ~1e-5 on a sum over 51 200 pixels; ``tests/train/test_row_view.py`` states the bound).
 Only the class changes (parameters, state_dict and hooks are the conv's own), and the choice is a pure
 function of the map's layout, never a timing: NCHW maps, evaluation and export run the plain conv.

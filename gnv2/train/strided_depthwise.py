@@ -2,16 +2,15 @@
 
 oneDNN's BF16 input gradient of a strided depthwise conv is 14-40x slower than FP32's (8x48x160x160 3x3
 stride 2: 15.1 against 1.1 ms, AMD EPYC, Zen 5, 2 threads), so ``gnv2.train.amp`` ran those convs in
-FP32, paying two casts of the full-resolution map (x to FP32 forward, its gradient back to BF16). Its
-BF16 forward and weight gradient of the 3x3 ones are fast, and the input gradient of a stride-s conv is
+FP32, paying two casts of the full-resolution map (x to FP32 forward, its gradient back to BF16). For the
+3x3 ones its BF16 forward and weight gradient are fast, and the input gradient of a stride-s conv is
 the stride-1 correlation of the zero-upsampled output gradient (``dy`` at every s-th pixel) with the
 flipped kernel: a stride-1 BF16 depthwise forward, one of oneDNN's fast kernels. In FP32 that route
 gives the strided kernel's input gradient to float rounding (the same one to four products a pixel, summed
 in another order; ``tests/train/test_strided_depthwise.py``); in BF16 it rounds once, as the other BF16
-convs do. 8x48x160x160: 1.9 ms forward and backward against
-4.5 ms for the FP32 island with its casts. The 5x5 ones stay FP32: their BF16 weight gradient is slow
-at either stride. Only the class changes (parameters, state_dict, hooks); outside autocast, in
-evaluation and export, the stock conv runs. A rule of the conv's shape, never a timing.
+convs do. 8x48x160x160: 1.9 ms forward and backward against 4.5 ms for the FP32 island with its casts.
+The 5x5 ones stay FP32: their BF16 weight gradient is slow at either stride. Only the class changes
+(parameters, state_dict, hooks); outside autocast, in evaluation and export, the stock conv runs. A rule of the conv's shape, never a timing.
 """
 
 import torch
