@@ -67,9 +67,12 @@ class GhostConvV2(ScaledOut, nn.Module):
         self.dfc = DFCAttention(c1, c2, k, s, dfc_down) if dfc else None
 
     def forward(self, x):
-        y1 = self.primary(x)
-        y = cat_channels((y1, self.cheap(y1)), self.training)[:, : self.c2]  # dense gradients (layers.py)
+        y = self.expand(self.primary(x))
         return y if self.dfc is None else y * self.dfc(x, y.shape[-2:])
+
+    def expand(self, y1):
+        """The module's output before the gate, from its primary half ``y1``."""
+        return cat_channels((y1, self.cheap(y1)), self.training)[:, : self.c2]  # dense gradients (layers.py)
 
     def gate(self, x):
         """The DFC gate alone (for inspection): values in (0, 1), shaped like the output."""
@@ -92,10 +95,76 @@ class GhostBottleneckV2(nn.Module):
             self.shortcut = nn.Identity()
         else:  # downsampling / widening shortcut: depthwise k x k stride s, then 1x1
             self.shortcut = nn.Sequential(Conv(c1, c1, k, s, g=c1, act=False), Conv(c1, c2, 1, act=False))
+        self.halves = None  # the deploy form's concat-free path (fuse)
 
     def forward(self, x):
-        y = self.ghost2(self.se(self.conv_dw(self.ghost1(x))))
+        if getattr(self, "halves", None) is None:  # (a module pickled before this attribute has none)
+            y = self.ghost2(self.se(self.conv_dw(self.ghost1(x))))
+        else:
+            a = self.ghost1.primary(x)
+            y = self.ghost2.expand(self.halves(a, self.ghost1.cheap(a)))
         return y if self.shortcut is None else y + self.shortcut(x)
+
+    def fuse(self):
+        """Deploy form (after its convs are fused): without a DFC gate or SE, ghost1's two halves skip their concat.
+
+        The concat feeds only per-channel and 1x1 convs, so the halves go to them apart (``HalvesToProjection``):
+        OpenVINO runs such channel concats with its reference kernel (halves of 8-24 channels are not whole
+        vector blocks; 0.2 ms each for blocks 0-1 of GNV2's INT8 IR at 320). Interleaved A/B of GNV2 with and
+        without it (AMD EPYC, Zen 5, 2 threads, paired ratios): OpenVINO INT8 1.00 / 0.99x at 320 and 0.97x at
+        640, OpenVINO FP32 / BF16 0.985 / 0.99x and ONNX Runtime 0.98x at 320. The parameters are split in
+        slices (same count), the values equal to float rounding (the 1x1 conv's sum is taken in two parts)."""
+        for m in self.modules():  # its convs first (Model.fuse has done so already; fusing again is a no-op)
+            if isinstance(m, Conv):
+                m.fuse()
+        if _splittable(self):
+            self.halves = HalvesToProjection(self.conv_dw, self.ghost2.primary, self.ghost1.primary.conv.out_channels)
+            self.conv_dw, self.ghost2.primary = nn.Identity(), nn.Identity()  # their weights live in ``halves``
+        return self
+
+
+def _splittable(block) -> bool:
+    """A fused bottleneck whose ghost1 has no gate, no SE after it and a dense 1x1 primary conv in ghost2."""
+    g1, pw = block.ghost1, block.ghost2.primary
+    fused = all(isinstance(c.bn, nn.Identity) for c in (g1.primary, g1.cheap, pw))
+    dw_ok = isinstance(block.conv_dw, nn.Identity) or isinstance(getattr(block.conv_dw, "bn", None), nn.Identity)
+    return (getattr(block, "halves", None) is None and g1.dfc is None and isinstance(block.se, nn.Identity)
+            and fused and dw_ok and pw.conv.kernel_size == (1, 1) and pw.conv.groups == 1)
+
+
+def _sliced_conv(conv, out=slice(None), inp=slice(None), bias=True):
+    """A copy of ``conv`` restricted to output channels ``out`` and input channels ``inp`` (depthwise: both)."""
+    w = conv.weight[out, inp] if conv.groups == 1 else conv.weight[out]
+    c_out, groups = w.shape[0], (w.shape[0] if conv.groups > 1 else 1)
+    new = nn.Conv2d(w.shape[1] * groups, c_out, conv.kernel_size, conv.stride, conv.padding, conv.dilation, groups,
+                    bias=bias and conv.bias is not None)
+    new.weight.data.copy_(w)
+    if new.bias is not None:
+        new.bias.data.copy_(conv.bias[out])
+    return new.requires_grad_(conv.weight.requires_grad)
+
+
+class HalvesToProjection(nn.Module):
+    """[depthwise conv ->] 1x1 conv of ``cat(a, b)``, computed from the halves ``a`` and ``b`` apart:
+    ``pw(dw(cat(a, b))) = pw_a(dw_a(a)) + pw_b(dw_b(b))``, the weights split by input channel."""
+
+    def __init__(self, conv_dw, primary, c_a):
+        super().__init__()
+        mid = primary.conv.in_channels
+        self.dw_a = self.dw_b = None
+        if not isinstance(conv_dw, nn.Identity):
+            self.dw_a = _sliced_conv(conv_dw.conv, slice(0, c_a))
+            self.dw_b = _sliced_conv(conv_dw.conv, slice(c_a, mid))
+            self.dw_act = conv_dw.act
+        self.pw_a = _sliced_conv(primary.conv, inp=slice(0, c_a))
+        self.pw_b = _sliced_conv(primary.conv, inp=slice(c_a, mid), bias=False)
+        self.act, self.c_b = primary.act, mid - c_a
+
+    def forward(self, a, b):
+        b = b[:, : self.c_b]
+        if self.dw_a is not None:
+            a, b = self.dw_act(self.dw_a(a)), self.dw_act(self.dw_b(b))
+        return self.act(self.pw_a(a) + self.pw_b(b))
 
 
 @register
