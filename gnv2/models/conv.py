@@ -30,6 +30,22 @@ def fuse_conv_bn(conv: nn.Conv2d, bn: nn.BatchNorm2d) -> nn.Conv2d:
     return fused
 
 
+def slice_conv2d(conv: nn.Conv2d, out=slice(None), inp=slice(None), bias=True) -> nn.Conv2d:
+    """A copy of ``conv`` keeping output channels ``out`` and, for a dense conv, input channels ``inp`` (a
+    depthwise conv keeps ``out`` of both); its bias sliced too, or dropped with ``bias=False``."""
+    depthwise = conv.groups > 1
+    if depthwise and not conv.groups == conv.in_channels == conv.out_channels:
+        raise ValueError(f"slice_conv2d: a grouped conv that is not depthwise ({conv})")
+    w = conv.weight[out] if depthwise else conv.weight[out, inp]
+    c_in = w.shape[0] if depthwise else w.shape[1]
+    new = nn.Conv2d(c_in, w.shape[0], conv.kernel_size, conv.stride, conv.padding, conv.dilation,
+                    w.shape[0] if depthwise else 1, bias=bias and conv.bias is not None)
+    new.weight.data.copy_(w)
+    if new.bias is not None:
+        new.bias.data.copy_(conv.bias[out])
+    return new.requires_grad_(conv.weight.requires_grad)
+
+
 @register
 class Conv(ScaledOut, nn.Module):
     """Conv2d (no bias) + BatchNorm + SiLU; ``fuse()`` folds the BN for deployment."""

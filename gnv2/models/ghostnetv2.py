@@ -20,7 +20,7 @@ import torch.nn.functional as F
 from torch import nn
 
 from gnv2.models.block import C2f
-from gnv2.models.conv import Conv
+from gnv2.models.conv import Conv, slice_conv2d
 from gnv2.models.layers import SqueezeExcite, cat_channels, round_channels
 from gnv2.models.registry import ScaledOut, WholeBackbone, register
 
@@ -132,18 +132,6 @@ def _splittable(block) -> bool:
             and fused and dw_ok and pw.conv.kernel_size == (1, 1) and pw.conv.groups == 1)
 
 
-def _sliced_conv(conv, out=slice(None), inp=slice(None), bias=True):
-    """A copy of ``conv`` restricted to output channels ``out`` and input channels ``inp`` (depthwise: both)."""
-    w = conv.weight[out, inp] if conv.groups == 1 else conv.weight[out]
-    c_out, groups = w.shape[0], (w.shape[0] if conv.groups > 1 else 1)
-    new = nn.Conv2d(w.shape[1] * groups, c_out, conv.kernel_size, conv.stride, conv.padding, conv.dilation, groups,
-                    bias=bias and conv.bias is not None)
-    new.weight.data.copy_(w)
-    if new.bias is not None:
-        new.bias.data.copy_(conv.bias[out])
-    return new.requires_grad_(conv.weight.requires_grad)
-
-
 class HalvesToProjection(nn.Module):
     """[depthwise conv ->] 1x1 conv of ``cat(a, b)``, computed from the halves ``a`` and ``b`` apart:
     ``pw(dw(cat(a, b))) = pw_a(dw_a(a)) + pw_b(dw_b(b))``, the weights split by input channel."""
@@ -153,11 +141,11 @@ class HalvesToProjection(nn.Module):
         mid = primary.conv.in_channels
         self.dw_a = self.dw_b = None
         if not isinstance(conv_dw, nn.Identity):
-            self.dw_a = _sliced_conv(conv_dw.conv, slice(0, c_a))
-            self.dw_b = _sliced_conv(conv_dw.conv, slice(c_a, mid))
+            self.dw_a = slice_conv2d(conv_dw.conv, slice(0, c_a))
+            self.dw_b = slice_conv2d(conv_dw.conv, slice(c_a, mid))
             self.dw_act = conv_dw.act
-        self.pw_a = _sliced_conv(primary.conv, inp=slice(0, c_a))
-        self.pw_b = _sliced_conv(primary.conv, inp=slice(c_a, mid), bias=False)
+        self.pw_a = slice_conv2d(primary.conv, inp=slice(0, c_a))
+        self.pw_b = slice_conv2d(primary.conv, inp=slice(c_a, mid), bias=False)
         self.act, self.c_b = primary.act, mid - c_a
 
     def forward(self, a, b):

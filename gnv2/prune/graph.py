@@ -31,6 +31,7 @@ import torch_pruning as tp
 from torch import nn
 
 from gnv2.models.block import C2f
+from gnv2.models.conv import slice_conv2d
 
 # modules pruned around, never inside (their forward hard-codes widths Torch-Pruning cannot rewrite)
 KEPT_WHOLE = ("Attention", "GhostConv", "GhostConvV2", "DFCAttention", "CBAM", "ChannelAttention",
@@ -52,10 +53,7 @@ DEFAULT_IMPORTANCE = "l2"  # data-free and deterministic: a group's L2 norm over
 def _cut_conv(conv_block, start, stop):
     """A copy of a Conv (conv + BN + act) keeping output channels start:stop."""
     part = copy.deepcopy(conv_block)
-    c = conv_block.conv
-    part.conv = nn.Conv2d(c.in_channels, stop - start, c.kernel_size, c.stride, c.padding, c.dilation, c.groups,
-                          c.bias is not None)
-    part.conv.weight.data = c.weight.data[start:stop].clone()
+    part.conv = slice_conv2d(conv_block.conv, slice(start, stop))
     bn = conv_block.bn
     part.bn = nn.BatchNorm2d(stop - start, bn.eps, bn.momentum)
     for key in ("weight", "bias", "running_mean", "running_var"):
