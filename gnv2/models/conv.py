@@ -30,6 +30,14 @@ def fuse_conv_bn(conv: nn.Conv2d, bn: nn.BatchNorm2d) -> nn.Conv2d:
     return fused
 
 
+def fuse_children(module: nn.Module) -> nn.Module:
+    """Call ``fuse()`` on every submodule of ``module`` that has one, children before parents (not on ``module``)."""
+    for m in reversed(list(module.modules())):
+        if m is not module and callable(getattr(m, "fuse", None)):
+            m.fuse()
+    return module
+
+
 def slice_conv2d(conv: nn.Conv2d, out=slice(None), inp=slice(None), bias=True) -> nn.Conv2d:
     """A copy of ``conv`` keeping output channels ``out`` and, for a dense conv, input channels ``inp`` (a
     depthwise conv keeps ``out`` of both); its bias sliced too, or dropped with ``bias=False``."""

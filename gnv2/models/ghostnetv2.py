@@ -20,7 +20,7 @@ import torch.nn.functional as F
 from torch import nn
 
 from gnv2.models.block import C2f
-from gnv2.models.conv import Conv, slice_conv2d
+from gnv2.models.conv import Conv, fuse_children, slice_conv2d
 from gnv2.models.layers import SqueezeExcite, cat_channels, round_channels
 from gnv2.models.registry import ScaledOut, WholeBackbone, register
 
@@ -114,9 +114,7 @@ class GhostBottleneckV2(nn.Module):
         without it (AMD EPYC, Zen 5, 2 threads, paired ratios): OpenVINO INT8 1.00 / 0.99x at 320 and 0.97x at
         640, OpenVINO FP32 / BF16 0.985 / 0.99x and ONNX Runtime 0.98x at 320. The parameters are split in
         slices (same count), the values equal to float rounding (the 1x1 conv's sum is taken in two parts)."""
-        for m in self.modules():  # its convs first (Model.fuse has done so already; fusing again is a no-op)
-            if isinstance(m, Conv):
-                m.fuse()
+        fuse_children(self)  # its convs first (a no-op under Model.fuse, which has fused them already)
         if _splittable(self):
             self.halves = HalvesToProjection(self.conv_dw, self.ghost2.primary, self.ghost1.primary.conv.out_channels)
             self.conv_dw, self.ghost2.primary = nn.Identity(), nn.Identity()  # their weights live in ``halves``

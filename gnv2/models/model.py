@@ -5,6 +5,7 @@ import copy
 import torch
 from torch import nn
 
+from gnv2.models.conv import fuse_children
 from gnv2.models.parser import build_layers, pick_scale, read_rows
 from gnv2.models.widths import apply_widths
 
@@ -86,7 +87,4 @@ class DetectionModel(nn.Module):
 
     def fuse(self):
         """Fold BN into convs (and any re-parameterisable branches) for inference; children first."""
-        for m in reversed(list(self.modules())):
-            if m is not self and callable(getattr(m, "fuse", None)):
-                m.fuse()
-        return self
+        return fuse_children(self)
