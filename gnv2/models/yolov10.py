@@ -137,6 +137,7 @@ class v10Detect(Detect):  # noqa: N801 (the name users know from YOLOv10 configs
 
     end2end = True
     eval_one2many = True
+    detach_one2one = True  # the reference's: the one-to-one loss trains its branch only (train setting o2o_detach)
 
     def __init__(self, nc=80, ch=()):
         super().__init__(nc, ch)
@@ -162,8 +163,9 @@ class v10Detect(Detect):  # noqa: N801 (the name users know from YOLOv10 configs
                 raise RuntimeError("this v10Detect was fused for one-to-one decoding; end2end=False needs the "
                                    "one-to-many branch")
             return self.decode(self.forward_maps(x, self.cv2, self.cv3))
-        # the one-to-one branch sees detached features: its gradients must not steer the shared neck
-        one2one = self.forward_maps([xi.detach() for xi in x], self.one2one_cv2, self.one2one_cv3)
+        # detached (the reference's), the one-to-one branch's gradients do not steer the shared neck
+        one2one = self.forward_maps([xi.detach() for xi in x] if self.detach_one2one else x, self.one2one_cv2,
+                                    self.one2one_cv3)
         if self.training:
             if self.cv2 is None:
                 raise RuntimeError("this v10Detect was fused (one-to-many branch dropped); train an unfused model")

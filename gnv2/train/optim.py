@@ -1,9 +1,10 @@
 """Optimizer, learning-rate schedule and warm-up of the YOLOv8 recipe.
 
-Parameter groups (order matters: warm-up treats group 0 specially):
+Parameter groups:
   0. biases                       no weight decay, warm-up lr starts at ``warmup_bias_lr``
   1. conv / linear weights        weight decay
   2. norm weights and the rest    no weight decay (decaying BN scales only shrinks activations)
+  3+ the same three for each module given an lr gain (YOLOv10's one-to-one class branch, ``o2o_cls_lr``)
 """
 
 import math
@@ -44,14 +45,17 @@ def _make(cls, groups, **kw):
         return cls(groups, foreach=True, **kw)
 
 
-def build_optimizer(model: nn.Module, name="SGD", lr=0.01, momentum=0.937, weight_decay=5e-4):
-    """SGD with Nesterov momentum or AdamW (beta1 = momentum) over the three parameter groups."""
-    biases, decayed, other = param_groups(model)
-    groups = [
-        {"params": biases, "weight_decay": 0.0},
-        {"params": decayed, "weight_decay": weight_decay},
-        {"params": other, "weight_decay": 0.0},
-    ]
+def build_optimizer(model: nn.Module, name="SGD", lr=0.01, momentum=0.937, weight_decay=5e-4, lr_gains=()):
+    """SGD with Nesterov momentum or AdamW (beta1 = momentum) over the three parameter groups; each
+    (module, gain) of ``lr_gains`` gets its own three at ``lr * gain`` (schedule and warm-up scale with it)."""
+    groups, taken = [], set()
+    for module, gain in [*lr_gains, (model, 1.0)]:  # the gained modules first, so the model's groups skip them
+        parts = [[p for p in part if id(p) not in taken] for part in param_groups(module)]
+        taken.update(id(p) for part in parts for p in part)
+        groups += [{"params": parts[0], "weight_decay": 0.0, "warmup_bias": True, "lr": lr * gain},
+                   {"params": parts[1], "weight_decay": weight_decay, "lr": lr * gain},
+                   {"params": parts[2], "weight_decay": 0.0, "lr": lr * gain}]
+    groups = groups[-3:] + groups[:-3]  # the model's own three stay groups 0-2 (what the logs call pg0-pg2)
     key = str(name).lower()
     if key == "sgd":
         return _make(torch.optim.SGD, groups, lr=lr, momentum=momentum, nesterov=True)
@@ -91,7 +95,8 @@ def auto_recipe(cfg: dict, explicit, n_images: int, nc: int):
     fine-tuning a barn set, a grid row, a test -- has too few steps for SGD's lr0 0.01 to settle and for
     accumulation to ``nbs`` to pay: it takes AdamW at lr0 0.002 * 5 / (4 + nc), beta1 0.9, no raised bias
     lr in warm-up, and a step every batch (nbs = batch); mosaic stays on for at least the first half of
-    the epochs, and YOLOv10's one-to-one assigner anneals its top-k over the first quarter (``o2o_anneal`` 0.25).
+    the epochs, and YOLOv10's one-to-one assigner anneals its top-k over the first quarter (``o2o_anneal`` 0.25),
+    its class branch learns at 5x the lr (``o2o_cls_lr``) and its gradients reach the neck (``o2o_detach`` off).
     Keys the user set (``explicit``) are kept.
     """
     if str(cfg["optimizer"]).lower() != "auto":
@@ -100,10 +105,28 @@ def auto_recipe(cfg: dict, explicit, n_images: int, nc: int):
     if steps >= cfg["short_run_steps"]:
         return {"optimizer": "SGD"}, f"{steps} nominal steps >= short_run_steps {cfg['short_run_steps']}: SGD"
     short = {"lr0": round(0.002 * 5 / (4 + nc), 6), "momentum": 0.9, "warmup_bias_lr": 0.0, "nbs": int(cfg["batch"]),
-             "close_mosaic": min(int(cfg["close_mosaic"]), int(cfg["epochs"]) // 2), "o2o_anneal": 0.25}
+             "close_mosaic": min(int(cfg["close_mosaic"]), int(cfg["epochs"]) // 2), "o2o_anneal": 0.25,
+             "o2o_cls_lr": 5.0, "o2o_detach": False}
     chosen = dict({k: v for k, v in short.items() if k not in explicit}, optimizer="AdamW")
     settings = ", ".join(f"{k} {v}" for k, v in chosen.items() if k != "optimizer")
     return chosen, f"{steps} nominal steps < short_run_steps {cfg['short_run_steps']}: AdamW ({settings or 'as set'})"
+
+
+def one2one_settings(model: nn.Module, cfg: dict):
+    """YOLOv10's one-to-one branch as the config says: its neck input detached or not (``o2o_detach``, set on
+    the head), and the (module, gain) list for ``build_optimizer`` (``o2o_cls_lr``); ``[]`` for other heads.
+
+    With AdamW a loss weight barely changes the steps of a branch only its own loss reaches; its lr does. The
+    one-to-one class branch is where duplicate suppression is learned, and on a short run it is the slowest
+    part to learn it (README, YOLOv10 on short runs)."""
+    head = model.head
+    if not hasattr(head, "one2one_cv3"):
+        return []
+    head.detach_one2one = bool(cfg["o2o_detach"])
+    gain = float(cfg["o2o_cls_lr"])
+    if gain <= 0:
+        raise ConfigError(f"o2o_cls_lr must be > 0, got {cfg['o2o_cls_lr']!r}")
+    return [] if gain == 1.0 else [(head.one2one_cv3, gain)]
 
 
 def accumulation_steps(batch: int, nbs: int) -> int:
@@ -125,7 +148,7 @@ def apply_warmup(optimizer, it: int, n_warmup: int, epoch: int, lf, hyp: dict, b
     xp = [0, n_warmup]
     accumulate = max(1, int(np.interp(it, xp, [1, hyp["nbs"] / batch]).round()))
     for j, group in enumerate(optimizer.param_groups):
-        start = hyp["warmup_bias_lr"] if j == 0 else 0.0
+        start = hyp["warmup_bias_lr"] if group.get("warmup_bias", j == 0) else 0.0  # j == 0: an older checkpoint
         group["lr"] = float(np.interp(it, xp, [start, group["initial_lr"] * lf(epoch)]))
         if "momentum" in group:
             group["momentum"] = float(np.interp(it, xp, [hyp["warmup_momentum"], hyp["momentum"]]))

@@ -187,6 +187,15 @@ def test_v10detect_one2one_branch_does_not_steer_features(v10_head):
     assert v10_head.one2one_cv2[0][0].conv.weight.grad.abs().sum() > 0
 
 
+def test_v10detect_one2one_gradients_reach_the_features_when_not_detached(v10_head):
+    v10_head.detach_one2one = False  # train setting o2o_detach: false (optimizer auto's short runs)
+    x = feats(requires_grad=True)
+    out = v10_head.train()(x)
+    sum(m.square().mean() for m in out["one2one"]).backward()
+    assert all(xi.grad is not None and xi.grad.abs().sum() > 0 for xi in x)
+    assert v10_head.cv2[0][0].conv.weight.grad is None  # still only the one-to-one branch's own weights
+
+
 def test_v10detect_eval_is_one2one_and_fuse_drops_one2many(v10_head):
     randomize_bn(v10_head).eval()
     x = feats()

@@ -8,7 +8,8 @@ import torch.nn as nn
 
 from gnv2.train.ema import ModelEMA
 from gnv2.train.optim import (accumulation_steps, apply_warmup, auto_recipe, build_optimizer, build_scheduler,
-                              lr_lambda, nominal_steps, param_groups, scaled_weight_decay, warmup_iters)
+                              lr_lambda, nominal_steps, one2one_settings, param_groups, scaled_weight_decay,
+                              warmup_iters)
 from gnv2.utils.errors import ConfigError
 
 
@@ -102,11 +103,12 @@ def test_optimizer_auto_picks_by_run_length_and_keeps_what_the_user_set():
     assert nominal_steps(128, 16, 64, 30) == 60
     chosen, reason = auto_recipe(cfg, set(), n_images=128, nc=1)
     assert chosen == {"optimizer": "AdamW", "lr0": 0.002, "momentum": 0.9, "warmup_bias_lr": 0.0, "nbs": 16,
-                      "close_mosaic": 10, "o2o_anneal": 0.25}
+                      "close_mosaic": 10, "o2o_anneal": 0.25, "o2o_cls_lr": 5.0, "o2o_detach": False}
     assert "60 nominal steps < short_run_steps 10000" in reason
     chosen, _ = auto_recipe(resolve_config(epochs=6, batch=16), {"lr0", "nbs"}, n_images=128, nc=2)
     assert chosen == {"optimizer": "AdamW", "momentum": 0.9, "warmup_bias_lr": 0.0, "close_mosaic": 3,
-                      "o2o_anneal": 0.25}  # the user's lr0 and nbs stay; mosaic for the first half at least
+                      "o2o_anneal": 0.25, "o2o_cls_lr": 5.0, "o2o_detach": False}  # the user's lr0 and nbs stay;
+    # mosaic for the first half at least
     long_run, reason = auto_recipe(cfg, set(), n_images=118_287, nc=80)  # COCO for 30 epochs: 55470 steps
     assert long_run == {"optimizer": "SGD"} and "55470 nominal steps >= short_run_steps" in reason
     assert auto_recipe(resolve_config(optimizer="SGD"), set(), 128, 1) == ({}, None)
@@ -126,6 +128,40 @@ def test_yolov10_one_to_one_top_k_anneals_from_the_one_to_many_k_to_one():
     assert [fixed.set_epoch(e, 20) for e in (0, 19)] == [1, 1]
 
 
+def test_a_module_with_an_lr_gain_gets_its_own_groups_at_that_lr_through_schedule_and_warm_up():
+    net = small_net()
+    opt = build_optimizer(net, "AdamW", lr=0.01, momentum=0.9, weight_decay=5e-4, lr_gains=[(net[4], 5.0)])
+    groups = [{id(p) for p in g["params"]} for g in opt.param_groups]
+    assert groups[3:] == [{id(net[4].bias)}, {id(net[4].weight)}, set()]  # Linear: bias, decayed weight
+    assert id(net[4].weight) not in groups[1] and id(net[4].bias) not in groups[0]  # each parameter once
+    assert sum(map(len, groups)) == len(list(net.parameters()))
+    assert [g["lr"] for g in opt.param_groups] == [0.01] * 3 + [0.05] * 3
+    assert [g["weight_decay"] for g in opt.param_groups] == [0.0, 5e-4, 0.0] * 2
+    sched = build_scheduler(opt, epochs=10, lrf=0.01)
+    hyp = {"nbs": 16, "warmup_bias_lr": 0.1, "warmup_momentum": 0.8, "momentum": 0.9}
+    apply_warmup(opt, 0, 10, 0, lr_lambda(10, 0.01), hyp, batch=16)
+    assert [g["lr"] for g in opt.param_groups] == [0.1, 0.0, 0.0] * 2  # both bias groups start at the bias lr
+    apply_warmup(opt, 10, 10, 1, lr_lambda(10, 0.01), hyp, batch=16)
+    assert [g["lr"] for g in opt.param_groups] == pytest.approx([0.01 * 0.901] * 3 + [0.05 * 0.901] * 3)
+    opt.step()  # no gradients: nothing moves, but the scheduler's step comes after one
+    sched.step()
+    assert opt.param_groups[4]["lr"] == pytest.approx(5 * opt.param_groups[1]["lr"])
+
+
+def test_one2one_settings_follow_the_config_and_touch_only_yolov10():
+    from gnv2.models import build_model
+    from gnv2.train.config import resolve_config
+
+    v10 = build_model("yolov10n", nc=2)
+    assert one2one_settings(v10, resolve_config()) == [] and v10.head.detach_one2one  # the reference's
+    gains = one2one_settings(v10, resolve_config(o2o_cls_lr=5.0, o2o_detach=False))
+    assert gains == [(v10.head.one2one_cv3, 5.0)] and not v10.head.detach_one2one
+    with pytest.raises(ConfigError, match="o2o_cls_lr"):
+        one2one_settings(v10, resolve_config(o2o_cls_lr=0.0))
+    v8 = build_model("yolov8n", nc=2)
+    assert one2one_settings(v8, resolve_config(o2o_cls_lr=5.0, o2o_detach=False)) == []
+
+
 def test_the_loss_is_built_with_what_optimizer_auto_chose(tiny_data, tmp_path, monkeypatch):
     """A short YOLOv10 run's loss anneals its one-to-one top-k as args.yaml records (optimizer auto's 0.25),
     not with the config's value before auto resolved it."""
@@ -140,5 +176,7 @@ def test_the_loss_is_built_with_what_optimizer_auto_chose(tiny_data, tmp_path, m
     monkeypatch.setattr(trainer_module, "build_loss",
                         lambda model, hyp: built.append(real_build_loss(model, hyp)) or built[-1])
     run = train("yolov10n", str(tiny_data), out=str(tmp_path), name="v10", **TINY)
-    recorded = yaml.safe_load((run / "args.yaml").read_text())["o2o_anneal"]
+    args = yaml.safe_load((run / "args.yaml").read_text())
+    recorded = args["o2o_anneal"]
     assert recorded == 0.25 and built and all(loss.o2o_anneal == recorded for loss in built)
+    assert args["o2o_cls_lr"] == 5.0 and args["o2o_detach"] is False  # the short-run one-to-one settings

@@ -33,7 +33,7 @@ conv_kernel: direct    # CPU training convs: direct (oneDNN; the same bits every
 optimizer: auto        # SGD (momentum, Nesterov), AdamW, or auto: by the run's length (nominal steps =
                        # ceil(images / max(batch, nbs)) x epochs): SGD for long runs; for short ones AdamW at
                        # lr0 0.002*5/(4+nc), momentum 0.9, warmup_bias_lr 0, nbs = batch, close_mosaic at most
-                       # epochs // 2, o2o_anneal 0.25 (keys you set are kept)
+                       # epochs // 2, o2o_anneal 0.25, o2o_cls_lr 5, o2o_detach false (keys you set are kept)
 short_run_steps: 10000 # optimizer auto: fewer nominal steps than this is a short run
 lr0: 0.01              # initial learning rate
 lrf: 0.01              # final learning rate = lr0 * lrf
@@ -55,6 +55,8 @@ cls: 0.5               # BCE classification loss gain
 dfl: 1.5               # distribution focal loss gain
 tal_topk: 10           # task-aligned assigner: candidates per object (one-to-one branch uses 1)
 o2o_anneal: 0.0        # YOLOv10: the one-to-one top-k falls from tal_topk to 1 over this fraction of the epochs (0 = always 1; optimizer auto's short runs: 0.25)
+o2o_cls_lr: 1.0        # YOLOv10: lr multiplier of the one-to-one class branch (optimizer auto's short runs: 5)
+o2o_detach: true       # YOLOv10: the one-to-one branch sees detached neck maps, as the reference's (short runs: false)
 tal_alpha: 0.5         # classification score exponent in the alignment metric
 tal_beta: 6.0          # IoU exponent in the alignment metric
 
