@@ -118,15 +118,22 @@ def head_sum(output):
     return sum(t.sum() for t in maps)
 
 
+def _both_branches(self, x):
+    """YOLOv10's training output without the one-to-one branch's detach, so the graph sees what it reads. Not
+    the head's own undetached forward (``o2o_detach`` false): that runs the one-to-one branch first, and traced
+    in that order Torch-Pruning left a YOLOv10n neck conv unpruned against its pruned input."""
+    return {"one2many": self.forward_maps(x, self.cv2, self.cv3),
+            "one2one": self.forward_maps(x, self.one2one_cv2, self.one2one_cv3)}
+
+
 def trace_heads(model, on):
-    """While ``on``, a YOLOv10 head's one-to-one branch reads the neck's maps undetached, so the graph sees what
-    it reads; off, the head is back to its class's setting (a fine-tune sets its own, ``o2o_detach``)."""
+    """Switch a YOLOv10 head's tracing forward on (``on``) or back to its class's forward."""
     head = model.head
     if getattr(head, "one2one_cv2", None) is not None:
         if on:
-            head.detach_one2one = False
-        else:
-            vars(head).pop("detach_one2one", None)
+            head.forward = types.MethodType(_both_branches, head)
+        elif "forward" in vars(head):
+            del head.forward
 
 
 def mis_traced_rows(pruner, model):
