@@ -48,14 +48,14 @@ def _make(cls, groups, **kw):
 def build_optimizer(model: nn.Module, name="SGD", lr=0.01, momentum=0.937, weight_decay=5e-4, lr_gains=()):
     """SGD with Nesterov momentum or AdamW (beta1 = momentum) over the three parameter groups; each
     (module, gain) of ``lr_gains`` gets its own three at ``lr * gain`` (schedule and warm-up scale with it)."""
-    groups, taken = [], set()
-    for module, gain in [*lr_gains, (model, 1.0)]:  # the gained modules first, so the model's groups skip them
-        parts = [[p for p in part if id(p) not in taken] for part in param_groups(module)]
-        taken.update(id(p) for part in parts for p in part)
-        groups += [{"params": parts[0], "weight_decay": 0.0, "warmup_bias": True, "lr": lr * gain},
-                   {"params": parts[1], "weight_decay": weight_decay, "lr": lr * gain},
-                   {"params": parts[2], "weight_decay": 0.0, "lr": lr * gain}]
-    groups = groups[-3:] + groups[:-3]  # the model's own three stay groups 0-2 (what the logs call pg0-pg2)
+    gained = [(param_groups(module), gain) for module, gain in lr_gains]
+    taken = {id(p) for parts, _ in gained for part in parts for p in part}
+    own = [[p for p in part if id(p) not in taken] for part in param_groups(model)]
+    groups = []
+    for (biases, decayed, other), gain in [(own, 1.0), *gained]:  # the model's own three stay groups 0-2 (pg0-pg2)
+        groups += [{"params": biases, "weight_decay": 0.0, "warmup_bias": True, "lr": lr * gain},
+                   {"params": decayed, "weight_decay": weight_decay, "lr": lr * gain},
+                   {"params": other, "weight_decay": 0.0, "lr": lr * gain}]
     key = str(name).lower()
     if key == "sgd":
         return _make(torch.optim.SGD, groups, lr=lr, momentum=momentum, nesterov=True)
@@ -112,8 +112,8 @@ def auto_recipe(cfg: dict, explicit, n_images: int, nc: int):
     return chosen, f"{steps} nominal steps < short_run_steps {cfg['short_run_steps']}: AdamW ({settings or 'as set'})"
 
 
-def one2one_settings(model: nn.Module, cfg: dict):
-    """YOLOv10's one-to-one branch as the config says: its neck input detached or not (``o2o_detach``, set on
+def apply_one2one_settings(model: nn.Module, cfg: dict):
+    """Set YOLOv10's one-to-one branch as the config says: its neck input detached or not (``o2o_detach``, set on
     the head), and the (module, gain) list for ``build_optimizer`` (``o2o_cls_lr``); ``[]`` for other heads.
 
     With AdamW a loss weight barely changes the steps of a branch only its own loss reaches; its lr does. The

@@ -7,8 +7,8 @@ import torch
 import torch.nn as nn
 
 from gnv2.train.ema import ModelEMA
-from gnv2.train.optim import (accumulation_steps, apply_warmup, auto_recipe, build_optimizer, build_scheduler,
-                              lr_lambda, nominal_steps, one2one_settings, param_groups, scaled_weight_decay,
+from gnv2.train.optim import (accumulation_steps, apply_one2one_settings, apply_warmup, auto_recipe, build_optimizer,
+                              build_scheduler, lr_lambda, nominal_steps, param_groups, scaled_weight_decay,
                               warmup_iters)
 from gnv2.utils.errors import ConfigError
 
@@ -148,18 +148,18 @@ def test_a_module_with_an_lr_gain_gets_its_own_groups_at_that_lr_through_schedul
     assert opt.param_groups[4]["lr"] == pytest.approx(5 * opt.param_groups[1]["lr"])
 
 
-def test_one2one_settings_follow_the_config_and_touch_only_yolov10():
+def test_apply_one2one_settings_follow_the_config_and_touch_only_yolov10():
     from gnv2.models import build_model
     from gnv2.train.config import resolve_config
 
     v10 = build_model("yolov10n", nc=2)
-    assert one2one_settings(v10, resolve_config()) == [] and v10.head.detach_one2one  # the reference's
-    gains = one2one_settings(v10, resolve_config(o2o_cls_lr=5.0, o2o_detach=False))
+    assert apply_one2one_settings(v10, resolve_config()) == [] and v10.head.detach_one2one  # the reference's
+    gains = apply_one2one_settings(v10, resolve_config(o2o_cls_lr=5.0, o2o_detach=False))
     assert gains == [(v10.head.one2one_cv3, 5.0)] and not v10.head.detach_one2one
     with pytest.raises(ConfigError, match="o2o_cls_lr"):
-        one2one_settings(v10, resolve_config(o2o_cls_lr=0.0))
+        apply_one2one_settings(v10, resolve_config(o2o_cls_lr=0.0))
     v8 = build_model("yolov8n", nc=2)
-    assert one2one_settings(v8, resolve_config(o2o_cls_lr=5.0, o2o_detach=False)) == []
+    assert apply_one2one_settings(v8, resolve_config(o2o_cls_lr=5.0, o2o_detach=False)) == []
 
 
 def test_the_loss_is_built_with_what_optimizer_auto_chose(tiny_data, tmp_path, monkeypatch):
