@@ -129,6 +129,7 @@ def _check(cfg):
     check_device(cfg["device"])  # the checks the CLI and the other entry points share (gnv2.utils.checks)
     check_count(cfg["workers"], "workers", 0)
     check_positive(cfg["lr0"], "lr0")
+    check_positive(cfg["o2o_cls_lr"], "o2o_cls_lr")
     check_out_dir(cfg["out"])
 
 

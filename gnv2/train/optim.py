@@ -123,9 +123,7 @@ def apply_one2one_settings(model: nn.Module, cfg: dict):
     if not hasattr(head, "one2one_cv3"):
         return []
     head.detach_one2one = bool(cfg["o2o_detach"])
-    gain = float(cfg["o2o_cls_lr"])
-    if gain <= 0:
-        raise ConfigError(f"o2o_cls_lr must be > 0, got {cfg['o2o_cls_lr']!r}")
+    gain = float(cfg["o2o_cls_lr"])  # > 0, checked with the config (gnv2.train.config)
     return [] if gain == 1.0 else [(head.one2one_cv3, gain)]
 
 

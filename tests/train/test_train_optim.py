@@ -10,7 +10,7 @@ from gnv2.train.ema import ModelEMA
 from gnv2.train.optim import (accumulation_steps, apply_one2one_settings, apply_warmup, auto_recipe, build_optimizer,
                               build_scheduler, lr_lambda, nominal_steps, param_groups, scaled_weight_decay,
                               warmup_iters)
-from gnv2.utils.errors import ConfigError
+from gnv2.utils.errors import ConfigError, UserError
 
 
 def small_net():
@@ -156,8 +156,9 @@ def test_apply_one2one_settings_follow_the_config_and_touch_only_yolov10():
     assert apply_one2one_settings(v10, resolve_config()) == [] and v10.head.detach_one2one  # the reference's
     gains = apply_one2one_settings(v10, resolve_config(o2o_cls_lr=5.0, o2o_detach=False))
     assert gains == [(v10.head.one2one_cv3, 5.0)] and not v10.head.detach_one2one
-    with pytest.raises(ConfigError, match="o2o_cls_lr"):
-        apply_one2one_settings(v10, resolve_config(o2o_cls_lr=0.0))
+    for bad in (0.0, -1.0, float("nan")):  # refused with the config, before any data is read
+        with pytest.raises(UserError, match="o2o.cls.lr"):  # named as the flag or the key
+            resolve_config(o2o_cls_lr=bad)
     v8 = build_model("yolov8n", nc=2)
     assert apply_one2one_settings(v8, resolve_config(o2o_cls_lr=5.0, o2o_detach=False)) == []
 
