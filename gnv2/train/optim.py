@@ -88,12 +88,16 @@ def nominal_steps(n_images: int, batch: int, nbs: int, epochs: int) -> int:
     return math.ceil(n_images / max(int(batch), int(nbs))) * int(epochs)
 
 
-def auto_recipe(cfg: dict, explicit, n_images: int, nc: int):
+SCRATCH_LR_GAIN = 3  # a short run from scratch: lr0 this many times the fine-tuning rate (README, optimizer auto)
+
+
+def auto_recipe(cfg: dict, explicit, n_images: int, nc: int, scratch: bool = False):
     """What ``optimizer: auto`` sets, as ({key: value}, one-line reason); ({}, None) for a named optimizer.
 
     A long run (at least ``short_run_steps`` nominal steps) keeps the YOLOv8 SGD recipe. A short one --
     fine-tuning a barn set, a grid row, a test -- has too few steps for SGD's lr0 0.01 to settle and for
-    accumulation to ``nbs`` to pay: it takes AdamW at lr0 0.002 * 5 / (4 + nc), beta1 0.9, no raised bias
+    accumulation to ``nbs`` to pay: it takes AdamW at lr0 0.002 * 5 / (4 + nc) (a fine-tuning rate; from
+    ``scratch``, no weights to start from, ``SCRATCH_LR_GAIN`` times that), beta1 0.9, no raised bias
     lr in warm-up, and a step every batch (nbs = batch); mosaic stays on for at least the first half of
     the epochs, and YOLOv10's one-to-one assigner anneals its top-k over the first quarter (``o2o_anneal`` 0.25),
     its class branch learns at 5x the lr (``o2o_cls_lr``) and its gradients reach the neck (``o2o_detach`` off).
@@ -104,12 +108,14 @@ def auto_recipe(cfg: dict, explicit, n_images: int, nc: int):
     steps = nominal_steps(n_images, cfg["batch"], cfg["nbs"], cfg["epochs"])
     if steps >= cfg["short_run_steps"]:
         return {"optimizer": "SGD"}, f"{steps} nominal steps >= short_run_steps {cfg['short_run_steps']}: SGD"
-    short = {"lr0": round(0.002 * 5 / (4 + nc), 6), "momentum": 0.9, "warmup_bias_lr": 0.0, "nbs": int(cfg["batch"]),
+    short = {"lr0": round(0.002 * 5 / (4 + nc) * (SCRATCH_LR_GAIN if scratch else 1), 6), "momentum": 0.9, "warmup_bias_lr": 0.0, "nbs": int(cfg["batch"]),
              "close_mosaic": min(int(cfg["close_mosaic"]), int(cfg["epochs"]) // 2), "o2o_anneal": 0.25,
              "o2o_cls_lr": 5.0, "o2o_detach": False}
     chosen = dict({k: v for k, v in short.items() if k not in explicit}, optimizer="AdamW")
     settings = ", ".join(f"{k} {v}" for k, v in chosen.items() if k != "optimizer")
-    return chosen, f"{steps} nominal steps < short_run_steps {cfg['short_run_steps']}: AdamW ({settings or 'as set'})"
+    start = "from scratch" if scratch else "from weights"
+    return chosen, (f"{steps} nominal steps < short_run_steps {cfg['short_run_steps']}, {start}: "
+                    f"AdamW ({settings or 'as set'})")
 
 
 def apply_one2one_settings(model: nn.Module, cfg: dict):

@@ -133,6 +133,9 @@ class Trainer:
         else:
             # a .pt of other classes than the data's comes back rebuilt for them, itself the weights to transfer
             model, self.cfg["weights"] = start_model(self.model_arg, self.names, self.cfg["weights"])
+        # no trained tensors to start from: not a module or a .pt, nothing to transfer (optimizer auto's lr0)
+        self.from_scratch = not (resumed or self.cfg["weights"] or isinstance(self.model_arg, torch.nn.Module)
+                                 or str(self.model_arg).lower().endswith(".pt"))
         model = model.to(self.device).train()
         if self.cuda and self.cfg["channels_last"]:
             model = model.to(memory_format=torch.channels_last)
@@ -142,7 +145,8 @@ class Trainer:
         """``optimizer: auto`` becomes what it chose, so that args.yaml, the checkpoints and a resumed run hold
         the concrete settings; the conv kernels are the set the config names (a resumed run's recorded one),
         never one picked by timing (gnv2.train.kernel_choice). Both are printed."""
-        chosen, reason = auto_recipe(self.cfg, self.given, len(self.train_loader.dataset), len(self.names))
+        chosen, reason = auto_recipe(self.cfg, self.given, len(self.train_loader.dataset), len(self.names),
+                                     scratch=self.from_scratch)
         self.cfg.update(chosen)
         self.cfg["conv_kernel"] = kernel_set(self.cfg["conv_kernel"], self.device.type)
         counts = apply_kernels(model, self.cfg["conv_kernel"])

@@ -57,7 +57,9 @@ def assert_trained_for_the_data(run, path, n_fit, n_all):
     report = json.loads((run / "transfer.json").read_text())
     assert (report["transferred"], report["tensors"], report["source_nc"], report["nc"]) == (n_fit, n_all, 80, 2)
     assert report["weights"] == str(path) and report["rows_in_part"] == [22] and report["rows_from_scratch"] == []
-    assert yaml.safe_load((run / "args.yaml").read_text())["weights"] == str(path)
+    args = yaml.safe_load((run / "args.yaml").read_text())
+    assert args["weights"] == str(path)
+    assert (args["optimizer"], args["lr0"]) == ("AdamW", 0.001667)  # optimizer auto's fine-tuning rate, not scratch's
     for name in ("best.pt", "last.pt"):
         ckpt = read_checkpoint(run / "weights" / name)
         assert json.loads(ckpt["model_cfg"])["nc"] == 2 and list(ckpt["names"]) == list(NAMES)

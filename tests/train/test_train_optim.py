@@ -7,9 +7,9 @@ import torch
 import torch.nn as nn
 
 from gnv2.train.ema import ModelEMA
-from gnv2.train.optim import (accumulation_steps, apply_one2one_settings, apply_warmup, auto_recipe, build_optimizer,
-                              build_scheduler, lr_lambda, nominal_steps, param_groups, scaled_weight_decay,
-                              warmup_iters)
+from gnv2.train.optim import (SCRATCH_LR_GAIN, accumulation_steps, apply_one2one_settings, apply_warmup, auto_recipe,
+                              build_optimizer, build_scheduler, lr_lambda, nominal_steps, param_groups,
+                              scaled_weight_decay, warmup_iters)
 from gnv2.utils.errors import ConfigError, UserError
 
 
@@ -112,6 +112,13 @@ def test_optimizer_auto_picks_by_run_length_and_keeps_what_the_user_set():
     long_run, reason = auto_recipe(cfg, set(), n_images=118_287, nc=80)  # COCO for 30 epochs: 55470 steps
     assert long_run == {"optimizer": "SGD"} and "55470 nominal steps >= short_run_steps" in reason
     assert auto_recipe(resolve_config(optimizer="SGD"), set(), 128, 1) == ({}, None)
+    # from scratch (nothing to start from) the short run's lr0 is SCRATCH_LR_GAIN x the fine-tuning rate
+    fine_tune, reason = auto_recipe(cfg, set(), n_images=128, nc=1)
+    assert fine_tune["lr0"] == 0.002 and "from weights" in reason
+    scratch, reason = auto_recipe(cfg, set(), n_images=128, nc=1, scratch=True)
+    assert scratch == dict(fine_tune, lr0=round(0.002 * SCRATCH_LR_GAIN, 6)) and "from scratch" in reason
+    assert auto_recipe(cfg, {"lr0"}, 128, 1, scratch=True)[0].get("lr0") is None  # the user's lr0 stays
+    assert auto_recipe(cfg, set(), 118_287, 80, scratch=True)[0] == {"optimizer": "SGD"}  # long runs: YOLOv8's
 
 
 def test_yolov10_one_to_one_top_k_anneals_from_the_one_to_many_k_to_one():
