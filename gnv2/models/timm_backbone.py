@@ -37,6 +37,7 @@ class TimmBackbone(WholeBackbone, nn.Module):
         super().__init__()
         timm = import_timm()
         self.body = timm.create_model(str(name), pretrained=bool(pretrained), features_only=True)
+        self.pretrained = bool(pretrained)  # starts trained: optimizer auto's backbone_lr leaves it alone
         reductions = list(self.body.feature_info.reduction())
         self.channels = list(self.body.feature_info.channels())
         if taps is None:

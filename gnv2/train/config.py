@@ -130,6 +130,7 @@ def _check(cfg):
     check_count(cfg["workers"], "workers", 0)
     check_positive(cfg["lr0"], "lr0")
     check_positive(cfg["o2o_cls_lr"], "o2o_cls_lr")
+    check_positive(cfg["backbone_lr"], "backbone_lr")
     check_out_dir(cfg["out"])
 
 

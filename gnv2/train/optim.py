@@ -13,6 +13,7 @@ import numpy as np
 import torch
 import torch.nn as nn
 
+from gnv2.models.registry import WholeBackbone
 from gnv2.utils.errors import ConfigError
 
 _DECAYED = (nn.modules.conv._ConvNd, nn.Linear)
@@ -88,7 +89,7 @@ def nominal_steps(n_images: int, batch: int, nbs: int, epochs: int) -> int:
     return math.ceil(n_images / max(int(batch), int(nbs))) * int(epochs)
 
 
-SCRATCH_LR_GAIN = 3  # a short run from scratch: lr0 this many times the fine-tuning rate (README, optimizer auto)
+SCRATCH_BACKBONE_LR = 5.0  # a short run from scratch: lr gain of a whole-backbone row (README, optimizer auto)
 
 
 def auto_recipe(cfg: dict, explicit, n_images: int, nc: int, scratch: bool = False):
@@ -96,9 +97,10 @@ def auto_recipe(cfg: dict, explicit, n_images: int, nc: int, scratch: bool = Fal
 
     A long run (at least ``short_run_steps`` nominal steps) keeps the YOLOv8 SGD recipe. A short one --
     fine-tuning a barn set, a grid row, a test -- has too few steps for SGD's lr0 0.01 to settle and for
-    accumulation to ``nbs`` to pay: it takes AdamW at lr0 0.002 * 5 / (4 + nc) (a fine-tuning rate; from
-    ``scratch``, no weights to start from, ``SCRATCH_LR_GAIN`` times that), beta1 0.9, no raised bias
-    lr in warm-up, and a step every batch (nbs = batch); mosaic stays on for at least the first half of
+    accumulation to ``nbs`` to pay: it takes AdamW at lr0 0.002 * 5 / (4 + nc), beta1 0.9, no raised bias
+    lr in warm-up, and a step every batch (nbs = batch); from ``scratch`` (no weights to start from) an
+    ImageNet-style backbone row learns at ``SCRATCH_BACKBONE_LR`` x lr0 (``backbone_lr``, see
+    ``backbone_gains``); mosaic stays on for at least the first half of
     the epochs, and YOLOv10's one-to-one assigner anneals its top-k over the first quarter (``o2o_anneal`` 0.25),
     its class branch learns at 5x the lr (``o2o_cls_lr``) and its gradients reach the neck (``o2o_detach`` off).
     Keys the user set (``explicit``) are kept.
@@ -108,9 +110,11 @@ def auto_recipe(cfg: dict, explicit, n_images: int, nc: int, scratch: bool = Fal
     steps = nominal_steps(n_images, cfg["batch"], cfg["nbs"], cfg["epochs"])
     if steps >= cfg["short_run_steps"]:
         return {"optimizer": "SGD"}, f"{steps} nominal steps >= short_run_steps {cfg['short_run_steps']}: SGD"
-    short = {"lr0": round(0.002 * 5 / (4 + nc) * (SCRATCH_LR_GAIN if scratch else 1), 6), "momentum": 0.9, "warmup_bias_lr": 0.0, "nbs": int(cfg["batch"]),
+    short = {"lr0": round(0.002 * 5 / (4 + nc), 6), "momentum": 0.9, "warmup_bias_lr": 0.0, "nbs": int(cfg["batch"]),
              "close_mosaic": min(int(cfg["close_mosaic"]), int(cfg["epochs"]) // 2), "o2o_anneal": 0.25,
              "o2o_cls_lr": 5.0, "o2o_detach": False}
+    if scratch:
+        short["backbone_lr"] = SCRATCH_BACKBONE_LR
     chosen = dict({k: v for k, v in short.items() if k not in explicit}, optimizer="AdamW")
     settings = ", ".join(f"{k} {v}" for k, v in chosen.items() if k != "optimizer")
     start = "from scratch" if scratch else "from weights"
@@ -131,6 +135,21 @@ def apply_one2one_settings(model: nn.Module, cfg: dict):
     head.detach_one2one = bool(cfg["o2o_detach"])
     gain = float(cfg["o2o_cls_lr"])  # > 0, checked with the config (gnv2.train.config)
     return [] if gain == 1.0 else [(head.one2one_cv3, gain)]
+
+
+def backbone_gains(model: nn.Module, cfg: dict):
+    """(row, ``backbone_lr``) for each whole-backbone row of ``model``; ``[]`` at gain 1 (optimizer auto sets it
+    for short runs from scratch only).
+
+    GhostNetV2, EfficientNet, VanillaNet and timm rows are ImageNet feature extractors built of convs with
+    few inputs per output (depthwise, narrow 1x1): their weights start large (init scale 1 / sqrt(fan-in)),
+    and AdamW moves every weight by about lr per step whatever its scale, so at YOLO's lr0 they learn far
+    slower than the CSP rows around them. A timm row built ``pretrained`` is left at lr0."""
+    gain = float(cfg["backbone_lr"])  # > 0, checked with the config (gnv2.train.config)
+    if gain == 1.0:
+        return []
+    rows = [row for row in model.layers if isinstance(row, WholeBackbone) and not getattr(row, "pretrained", False)]
+    return [(row, gain) for row in rows]
 
 
 def accumulation_steps(batch: int, nbs: int) -> int:

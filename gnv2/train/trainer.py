@@ -36,8 +36,8 @@ from gnv2.train.loss import build_loss
 from gnv2.train.kernel_choice import apply_kernels, describe, kernel_set, use_layout_views
 from gnv2.train.row_view import describe_row_view
 from gnv2.train.wide_batchnorm import describe_wide
-from gnv2.train.optim import (accumulation_steps, apply_one2one_settings, apply_warmup, auto_recipe, build_optimizer,
-                              build_scheduler, lr_lambda, scaled_weight_decay, warmup_iters)
+from gnv2.train.optim import (accumulation_steps, apply_one2one_settings, apply_warmup, auto_recipe, backbone_gains,
+                              build_optimizer, build_scheduler, lr_lambda, scaled_weight_decay, warmup_iters)
 from gnv2.train.records import LOSS_NAMES, RunFolder, epoch_row, next_run_dir
 from gnv2.train.reporting import plot_labels_figure, plot_train_batch, print_start_up, write_final_report
 from gnv2.train.transfer import start_model, transfer_into
@@ -191,6 +191,7 @@ class Trainer:
         self.accumulate = accumulation_steps(cfg["batch"], cfg["nbs"])
         wd = scaled_weight_decay(cfg["weight_decay"], cfg["batch"], cfg["nbs"])
         gains = apply_one2one_settings(model, cfg)  # YOLOv10: o2o_detach on the head, o2o_cls_lr's group gain
+        gains += backbone_gains(model, cfg)  # GhostNetV2 / EfficientNet / VanillaNet / timm rows: backbone_lr
         self.optimizer = build_optimizer(model, cfg["optimizer"], cfg["lr0"], cfg["momentum"], wd, gains)
         self.lf = lr_lambda(cfg["epochs"], cfg["lrf"], cfg["cos_lr"])
         self.scheduler = build_scheduler(self.optimizer, cfg["epochs"], cfg["lrf"], cfg["cos_lr"])

@@ -59,7 +59,7 @@ def assert_trained_for_the_data(run, path, n_fit, n_all):
     assert report["weights"] == str(path) and report["rows_in_part"] == [22] and report["rows_from_scratch"] == []
     args = yaml.safe_load((run / "args.yaml").read_text())
     assert args["weights"] == str(path)
-    assert (args["optimizer"], args["lr0"]) == ("AdamW", 0.001667)  # optimizer auto's fine-tuning rate, not scratch's
+    assert (args["optimizer"], args["lr0"], args["backbone_lr"]) == ("AdamW", 0.001667, 1.0)  # from weights
     for name in ("best.pt", "last.pt"):
         ckpt = read_checkpoint(run / "weights" / name)
         assert json.loads(ckpt["model_cfg"])["nc"] == 2 and list(ckpt["names"]) == list(NAMES)

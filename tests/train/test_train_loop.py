@@ -31,8 +31,9 @@ def test_same_seed_same_first_epoch_losses_and_run_folder(tiny_data, tmp_path):
     assert len(losses(a)) == 1 and all(v > 0 for v in losses(a)[0])
     args = yaml.safe_load((a / "args.yaml").read_text())
     assert args["seed"] == 3 and args["imgsz"] == 64 and args["model"] == "yolov8n"
-    # optimizer auto resolved for this 1-epoch run from scratch (lr0 3 x 0.002 * 5 / (4 + 2); TINY's own nbs kept)
-    assert (args["optimizer"], args["lr0"], args["momentum"], args["nbs"]) == ("AdamW", 0.005, 0.9, 4)
+    # optimizer auto resolved for this 1-epoch run from scratch (lr0 fitted to 2 classes; TINY's own nbs kept)
+    assert (args["optimizer"], args["lr0"], args["momentum"], args["nbs"]) == ("AdamW", 0.001667, 0.9, 4)
+    assert args["backbone_lr"] == 5.0  # from scratch (a yolov8n has no whole-backbone row for it to act on)
     for name in ("last.pt", "best.pt"):
         ck = read_checkpoint(a / "weights" / name)
         assert ck["finished"] and ck["epoch"] == 1 and "optimizer" not in ck

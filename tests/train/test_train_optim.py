@@ -7,9 +7,9 @@ import torch
 import torch.nn as nn
 
 from gnv2.train.ema import ModelEMA
-from gnv2.train.optim import (SCRATCH_LR_GAIN, accumulation_steps, apply_one2one_settings, apply_warmup, auto_recipe,
-                              build_optimizer, build_scheduler, lr_lambda, nominal_steps, param_groups,
-                              scaled_weight_decay, warmup_iters)
+from gnv2.train.optim import (SCRATCH_BACKBONE_LR, accumulation_steps, apply_one2one_settings, apply_warmup,
+                              auto_recipe, backbone_gains, build_optimizer, build_scheduler, lr_lambda, nominal_steps,
+                              param_groups, scaled_weight_decay, warmup_iters)
 from gnv2.utils.errors import ConfigError, UserError
 
 
@@ -112,13 +112,34 @@ def test_optimizer_auto_picks_by_run_length_and_keeps_what_the_user_set():
     long_run, reason = auto_recipe(cfg, set(), n_images=118_287, nc=80)  # COCO for 30 epochs: 55470 steps
     assert long_run == {"optimizer": "SGD"} and "55470 nominal steps >= short_run_steps" in reason
     assert auto_recipe(resolve_config(optimizer="SGD"), set(), 128, 1) == ({}, None)
-    # from scratch (nothing to start from) the short run's lr0 is SCRATCH_LR_GAIN x the fine-tuning rate
+    # from scratch (nothing to start from) a whole-backbone row learns at SCRATCH_BACKBONE_LR; lr0 is the same
     fine_tune, reason = auto_recipe(cfg, set(), n_images=128, nc=1)
-    assert fine_tune["lr0"] == 0.002 and "from weights" in reason
+    assert "backbone_lr" not in fine_tune and "from weights" in reason
     scratch, reason = auto_recipe(cfg, set(), n_images=128, nc=1, scratch=True)
-    assert scratch == dict(fine_tune, lr0=round(0.002 * SCRATCH_LR_GAIN, 6)) and "from scratch" in reason
-    assert auto_recipe(cfg, {"lr0"}, 128, 1, scratch=True)[0].get("lr0") is None  # the user's lr0 stays
+    assert scratch == dict(fine_tune, backbone_lr=SCRATCH_BACKBONE_LR) and "from scratch" in reason
+    assert "backbone_lr" not in auto_recipe(cfg, {"backbone_lr"}, 128, 1, scratch=True)[0]  # the user's stays
     assert auto_recipe(cfg, set(), 118_287, 80, scratch=True)[0] == {"optimizer": "SGD"}  # long runs: YOLOv8's
+
+
+def test_backbone_lr_gains_the_whole_backbone_row_only():
+    from gnv2.models import build_model
+    from gnv2.train.config import resolve_config
+
+    model = build_model("gnv2", nc=2)
+    assert backbone_gains(model, resolve_config()) == []  # the default, 1.0
+    gains = backbone_gains(model, resolve_config(backbone_lr=3.0))
+    assert [(row.i, gain) for row, gain in gains] == [(0, 3.0)]  # GhostNetV2, not the CBAM / neck / head rows
+    assert backbone_gains(build_model("yolov8n", nc=2), resolve_config(backbone_lr=3.0)) == []  # CSP rows: none
+    opt = build_optimizer(model, "AdamW", 0.001, 0.9, 5e-4, gains)
+    backbone = {id(p) for p in model.layers[0].parameters()}
+    for group in opt.param_groups:
+        inside = {id(p) in backbone for p in group["params"]}
+        assert len(inside) <= 1  # a group is all backbone or none of it
+        if inside == {True}:
+            assert group["lr"] == pytest.approx(0.003)
+    assert sum(len(g["params"]) for g in opt.param_groups) == len([p for p in model.parameters() if p.requires_grad])
+    with pytest.raises(UserError, match="backbone.lr"):  # refused with the config, named as the flag or the key
+        resolve_config(backbone_lr=0)
 
 
 def test_yolov10_one_to_one_top_k_anneals_from_the_one_to_many_k_to_one():

@@ -33,9 +33,11 @@ conv_kernel: direct    # CPU training convs: direct (oneDNN; the same bits every
 optimizer: auto        # SGD (momentum, Nesterov), AdamW, or auto: by the run's length (nominal steps =
                        # ceil(images / max(batch, nbs)) x epochs): SGD for long runs; for short ones AdamW at
                        # lr0 0.002*5/(4+nc), momentum 0.9, warmup_bias_lr 0, nbs = batch, close_mosaic at most
-                       # epochs // 2, o2o_anneal 0.25, o2o_cls_lr 5, o2o_detach false (keys you set are kept)
+                       # epochs // 2, o2o_anneal 0.25, o2o_cls_lr 5, o2o_detach false, and from scratch
+                       # backbone_lr 5 (keys you set are kept)
 short_run_steps: 10000 # optimizer auto: fewer nominal steps than this is a short run
 lr0: 0.01              # initial learning rate
+backbone_lr: 1.0       # lr multiplier of a GhostNetV2 / EfficientNet / VanillaNet / timm backbone row (short runs from scratch: 5)
 lrf: 0.01              # final learning rate = lr0 * lrf
 cos_lr: false          # cosine instead of linear decay
 momentum: 0.937        # SGD momentum / AdamW beta1
