@@ -40,7 +40,7 @@ from gnv2.train.optim import (accumulation_steps, apply_one2one_settings, apply_
                               build_optimizer, build_scheduler, lr_lambda, scaled_weight_decay, warmup_iters)
 from gnv2.train.records import LOSS_NAMES, RunFolder, epoch_row, next_run_dir
 from gnv2.train.reporting import plot_labels_figure, plot_train_batch, print_start_up, write_final_report
-from gnv2.train.transfer import start_model, transfer_into
+from gnv2.train.transfer import start_model, starts_trained, transfer_into
 from gnv2.train.val_loss import PredictWithMaps, batch_loss
 from gnv2.utils.errors import ConfigError, UserError
 
@@ -134,8 +134,7 @@ class Trainer:
             # a .pt of other classes than the data's comes back rebuilt for them, itself the weights to transfer
             model, self.cfg["weights"] = start_model(self.model_arg, self.names, self.cfg["weights"])
         # no trained tensors to start from: not a module or a .pt, nothing to transfer (optimizer auto's lr0)
-        self.from_scratch = not (resumed or self.cfg["weights"] or isinstance(self.model_arg, torch.nn.Module)
-                                 or str(self.model_arg).lower().endswith(".pt"))
+        self.from_scratch = not (resumed or starts_trained(self.model_arg, self.cfg["weights"]))
         model = model.to(self.device).train()
         if self.cuda and self.cfg["channels_last"]:
             model = model.to(memory_format=torch.channels_last)

@@ -101,13 +101,22 @@ def _rows_text(rows):
     return ("row " if len(rows) == 1 else "rows ") + ", ".join(map(str, rows))
 
 
+def _is_checkpoint(spec) -> bool:
+    return not isinstance(spec, nn.Module) and Path(str(spec)).suffix.lower() == ".pt"
+
+
+def starts_trained(spec, weights) -> bool:
+    """Whether ``train`` starts ``spec`` from trained tensors: a module, a ``.pt``, or weights to transfer."""
+    return bool(weights) or isinstance(spec, nn.Module) or _is_checkpoint(spec)
+
+
 def start_model(spec, names, weights=None):
     """(the model ``train`` starts from, the weights file to transfer into it or None).
 
     ``spec`` as load_model takes it. A ``.pt`` whose class count is not the data's is not refused but
     fine-tuned: its own architecture built for ``names``, the file itself the weights to transfer (every
     tensor but the class outputs). Anything else is load_model's, with ``weights`` as given."""
-    if isinstance(spec, nn.Module) or Path(str(spec)).suffix.lower() != ".pt":
+    if isinstance(spec, nn.Module) or not _is_checkpoint(spec):
         return load_model(spec, names=names).model, weights
     own = load_model(spec).model  # read, checked and built with its own classes
     if own.nc == len(names):
