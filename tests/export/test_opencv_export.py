@@ -2,9 +2,10 @@
 (the distribution's, as a C++ program links it, and the venv's current one) and computes what onnxruntime
 computes on the same file and input.
 
-Tolerance, as gnv2's parity checks hold FP32 exports: scores within 1e-4; boxes (pixels, where 1e-4 is a
-few float32 ulps) within 1e-4 or within twice PyTorch's own float32 error on the same input (measured
-against float64): the bound for two runtimes each as accurate as PyTorch.
+Tolerance, as gnv2's parity checks hold FP32 exports: scores within 1e-4 of the other run; boxes (pixels,
+where 1e-4 is a few float32 ulps) within 1e-4 or within twice PyTorch's own float32 error of the exact answer
+(the model run in float64), each runtime on its own: two float32 runtimes may round apart by more than one
+of them errs, so neither is judged against the other's rounding.
 """
 
 import json
@@ -40,6 +41,7 @@ class Exported:
     onnxruntime: np.ndarray
     torch32: np.ndarray
     torch_f32_box_error: float  # |torch fp32 - torch fp64| on boxes: float32's own noise on this input
+    exact_boxes: np.ndarray  # the box rows of the plain model run in float64: what each runtime is judged against
     form_f64_diff: float  # |OpenCV form - plain model|, both in float64 (at 64 px): the rewrite's maths error
 
     def box_bound(self):
@@ -73,7 +75,7 @@ def exported(tmp_path_factory, input_tensor):
                 form_diff = (deploy_copy(opencv_model(model)).double()(small) - plain(small)).abs().max()
             session = ort.InferenceSession(str(path), providers=["CPUExecutionProvider"])
             cache[name] = Exported(path, session.run(None, {"images": x.numpy()})[0], ref32,
-                                   float(np.abs(ref32[:, :4] - ref64[:, :4]).max()), float(form_diff))
+                                   float(np.abs(ref32[:, :4] - ref64[:, :4]).max()), ref64[:, :4], float(form_diff))
         return cache[name]
 
     return get
@@ -81,12 +83,13 @@ def exported(tmp_path_factory, input_tensor):
 
 def assert_matches(out, ref, rec, what):
     assert out is not None and out.shape == ref.shape, f"{what}: output {getattr(out, 'shape', None)} vs {ref.shape}"
-    diff = np.abs(out.astype(np.float64) - ref.astype(np.float64))
-    boxes, scores = float(diff[:, :4].max()), float(diff[:, 4:].max())
-    print(f"{what}: max |diff| scores {scores:.3g}, boxes {boxes:.3g} px "
+    out = out.astype(np.float64)
+    scores = float(np.abs(out[:, 4:] - ref[:, 4:].astype(np.float64)).max())
+    boxes = float(np.abs(out[:, :4] - rec.exact_boxes).max())
+    print(f"{what}: max |diff| scores {scores:.3g}; boxes {boxes:.3g} px from float64 "
           f"(bound {rec.box_bound():.3g} = max(1e-4, 2 x torch fp32 error {rec.torch_f32_box_error:.3g}))")
     assert scores <= FP32_TOL, f"{what}: scores differ by {scores:.3g}"
-    assert boxes <= rec.box_bound(), f"{what}: boxes differ by {boxes:.3g} px"
+    assert boxes <= rec.box_bound(), f"{what}: boxes {boxes:.3g} px from the float64 answer"
 
 
 @pytest.mark.parametrize("name", MODELS)
