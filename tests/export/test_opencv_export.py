@@ -40,9 +40,13 @@ class Exported:
     path: Path
     onnxruntime: np.ndarray
     torch32: np.ndarray
-    torch_f32_box_error: float  # |torch fp32 - torch fp64| on boxes: float32's own noise on this input
     exact_boxes: np.ndarray  # the box rows of the plain model run in float64: what each runtime is judged against
     form_f64_diff: float  # |OpenCV form - plain model|, both in float64 (at 64 px): the rewrite's maths error
+
+    @property
+    def torch_f32_box_error(self):
+        """|torch fp32 - torch fp64| on boxes: float32's own noise on this input."""
+        return float(np.abs(self.torch32[:, :4].astype(np.float64) - self.exact_boxes).max())
 
     def box_bound(self):
         return max(FP32_TOL, 2 * self.torch_f32_box_error)
@@ -74,8 +78,8 @@ def exported(tmp_path_factory, input_tensor):
                 ref64 = plain.double()(x.double()).numpy()
                 form_diff = (deploy_copy(opencv_model(model)).double()(small) - plain(small)).abs().max()
             session = ort.InferenceSession(str(path), providers=["CPUExecutionProvider"])
-            cache[name] = Exported(path, session.run(None, {"images": x.numpy()})[0], ref32,
-                                   float(np.abs(ref32[:, :4] - ref64[:, :4]).max()), ref64[:, :4], float(form_diff))
+            cache[name] = Exported(path, session.run(None, {"images": x.numpy()})[0], ref32, ref64[:, :4],
+                                   float(form_diff))
         return cache[name]
 
     return get
