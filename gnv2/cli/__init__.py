@@ -44,12 +44,15 @@ def build_parser():
     return parser
 
 
-TRAINING_COMMANDS = ("train", "ablate")  # their OpenMP set-up happens before torch loads
+# Commands whose OpenMP spin is shortened before torch loads (gnv2.train.shorten_openmp_spin): training, with
+# its dataloader workers, and those timing the torch model beside other runtimes in one process, where torch's
+# spinning threads would slow whichever runner comes next (gnv2.export.bench).
+SHORT_SPIN_COMMANDS = ("train", "ablate", "prune", "bench", "profile")
 
 
 def main(argv=None):
     argv = sys.argv[1:] if argv is None else list(argv)
-    if argv and argv[0] in TRAINING_COMMANDS:
+    if argv and argv[0] in SHORT_SPIN_COMMANDS:
         from gnv2.train import shorten_openmp_spin
 
         shorten_openmp_spin()

@@ -2,7 +2,12 @@
 
 Runners are timed round-robin (one frame each, in turn, ``runs`` times) so that load drifting on a
 shared machine hits every runner alike; warm-up calls are excluded. ONNX Runtime's idle threads sleep
-rather than spin (``spin=False``), else the sessions waiting for their turn slow the one running.
+rather than spin (``spin=False``), else the sessions waiting for their turn slow the one running. Each
+round visits the runners in its own order (a shuffle seeded by ``ORDER_SEED``: the same orders every run),
+because a runner pays for whatever the one before it leaves spinning: of two equal OpenVINO IRs of YOLOv8s
+(gnv2's and the reference's) timed after the torch model in a fixed order, the one right after torch took
+1.14x the other's time, 0.86x with the two swapped (AMD EPYC, Zen 5, 2 threads, libgomp's default spin). The CLI also shortens OpenMP's spin before torch
+loads for ``bench`` and ``profile`` (``gnv2.train.shorten_openmp_spin``), as it does for training.
 Latency is the model call on a letterboxed real frame (preprocessing and NMS excluded, they are the
 same for every format). Achieved GFLOPS = the model's GFLOPs (gnv2.models.profile) at that size / median seconds.
 Formats come from the table (``gnv2.runtime.formats``); one whose runtime offers BF16 is timed at each
@@ -10,6 +15,7 @@ precision this CPU computes natively (``gnv2.utils.cpu``), e.g. ``openvino:fp32`
 """
 
 import json
+import random
 import re
 import tempfile
 import time
@@ -26,6 +32,7 @@ from gnv2.runtime.loader import load_model
 from gnv2.utils.cpu import cpu_model, has_native_bf16  # cpu_model: read from here by the grid and benchmarks
 from gnv2.utils.errors import UnsupportedError, UserError
 
+ORDER_SEED = 0  # the rounds' visiting orders (time_round_robin)
 LATENCY_CALIB = 8  # INT8 calibration frames when only timing: the quantised graph's ops do not depend on them
 
 
@@ -120,16 +127,24 @@ def bench_variants(formats, precision=None, flags=None, log=print):
     return variants
 
 
-def time_round_robin(runners, inputs, runs, warmup):
-    """{key: list of seconds} with every runner called once per round."""
+def round_orders(keys, runs, seed=ORDER_SEED):
+    """The order each of ``runs`` rounds visits ``keys`` in: a seeded shuffle per round, so no runner always
+    follows the same one (and pays for what that one leaves spinning), and every run repeats the orders."""
+    rng, keys = random.Random(seed), list(keys)
+    return [rng.sample(keys, len(keys)) for _ in range(runs)]
+
+
+def time_round_robin(runners, inputs, runs, warmup, seed=ORDER_SEED):
+    """{key: list of seconds} (in ``runners``' order) with every runner called once per round, each round in
+    its own seeded order (``round_orders``)."""
     for key, run in runners.items():
         for _ in range(warmup):
             run(inputs[key])
     times = {key: [] for key in runners}
-    for _ in range(runs):
-        for key, run in runners.items():
+    for order in round_orders(runners, runs, seed):
+        for key in order:
             t = time.perf_counter()
-            run(inputs[key])
+            runners[key](inputs[key])
             times[key].append(time.perf_counter() - t)
     return times
 

@@ -5,7 +5,7 @@ import json
 import pytest
 
 from export_helpers import one_torch_thread_per_module, run_cli  # noqa: F401 (autouse fixture)
-from gnv2.export.bench import format_table, time_round_robin
+from gnv2.export.bench import format_table, round_orders, time_round_robin
 
 
 def test_round_robin_excludes_warmup_and_times_every_runner():
@@ -19,6 +19,19 @@ def test_round_robin_excludes_warmup_and_times_every_runner():
     times = time_round_robin({"a": runner("a"), "b": runner("b")}, {"a": None, "b": None}, runs=7, warmup=3)
     assert calls == {"a": 10, "b": 10}
     assert [len(t) for t in times.values()] == [7, 7]
+
+
+def test_rounds_visit_the_runners_in_seeded_orders_of_their_own():
+    keys = ["torch", "onnx", "openvino", "ref-openvino"]
+    orders = round_orders(keys, 30)
+    assert all(sorted(o) == sorted(keys) for o in orders)  # every runner once a round
+    assert len({tuple(o) for o in orders}) > 1  # not one fixed order
+    assert {o[o.index("onnx") - 1] for o in orders if o.index("onnx")} == {"torch", "openvino", "ref-openvino"}
+    assert round_orders(keys, 30) == orders and round_orders(keys, 30, seed=1) != orders  # reproducible
+    seen = []
+    runners = {k: (lambda x, k=k: seen.append(k)) for k in keys}
+    times = time_round_robin(runners, dict.fromkeys(keys), runs=30, warmup=0)
+    assert seen == [k for o in orders for k in o] and list(times) == keys
 
 
 def test_bench_cli_rows_table_and_json(tmp_path, capsys):
