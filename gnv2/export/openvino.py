@@ -76,13 +76,14 @@ def as_input(frame, imgsz):
     return preprocess([arr], imgsz)[0].numpy()
 
 
-def ignored_scope(nncf, fp32_onnx, deploy, model):
-    """The head's decode tail and last branch convs (the ONNX INT8 export's FP32 nodes) as an IgnoredScope.
+def ignored_scope(nncf, fp32_onnx, deploy, model, last_convs=True):
+    """The head's decode tail and (``last_convs``) its last branch convs, the ONNX INT8 export's FP32 nodes, as
+    an IgnoredScope.
 
     OpenVINO's ONNX reader names each op after its ONNX node and splits a biased Conv into
     ``NAME/WithoutBiases`` (the Convolution) and ``NAME`` (the bias Add): both are kept float.
     """
-    keep = set(full_precision_nodes(load_onnx_proto(fp32_onnx), deploy))
+    keep = set(full_precision_nodes(load_onnx_proto(fp32_onnx), deploy, last_convs=last_convs))
     names = [op.get_friendly_name() for op in model.get_ops()]
     return nncf.IgnoredScope(names=[n for n in names if n in keep or n.rsplit("/", 1)[0] in keep], validate=False)
 
@@ -114,15 +115,16 @@ def output_fidelity(compiled_fp32, frames):
     return validate
 
 
-def quantize(model, fp32_onnx, deploy, inputs, accuracy_aware=None, flags=None, log=print):
-    """The NNCF INT8 version of the FP32 IR ``model``, calibrated on ``inputs`` ((1, 3, S, S) arrays)."""
+def quantize(model, fp32_onnx, deploy, inputs, accuracy_aware=None, flags=None, log=print, keep_head_fp32=True):
+    """The NNCF INT8 version of the FP32 IR ``model``, calibrated on ``inputs`` ((1, 3, S, S) arrays); the
+    head's last branch convs stay float unless ``keep_head_fp32`` is False (``--quantize-head``)."""
     nncf = import_nncf()
     from nncf.quantization.advanced_parameters import AdvancedQuantizationParameters, OverflowFix
 
     vnni = has_vnni(flags)
     params = dict(
         preset=nncf.QuantizationPreset.MIXED, subset_size=len(inputs),
-        ignored_scope=ignored_scope(nncf, fp32_onnx, deploy, model),
+        ignored_scope=ignored_scope(nncf, fp32_onnx, deploy, model, last_convs=keep_head_fp32),
         advanced_parameters=AdvancedQuantizationParameters(
             overflow_fix=OverflowFix.DISABLE if vnni else OverflowFix.ENABLE),
     )
@@ -161,13 +163,14 @@ def save_ir(model, out):
 
 
 def write_openvino(fp32_onnx, out, deploy, meta, imgsz, int8=False, frames=None, log=print, accuracy_aware=None,
-                   flags=None):
+                   flags=None, keep_head_fp32=True):
     """Write the OpenVINO IR of the FP32 ONNX export ``fp32_onnx`` to ``out`` (``.xml``; ``.bin`` beside it).
 
     ``deploy``: the fused FP32 torch model the ONNX was traced from (names its head nodes for INT8).
     ``int8``: NNCF post-training quantization calibrated on ``frames`` (BGR images or letterboxed
     (1, 3, S, S) arrays). ``accuracy_aware``: a maximum drop of output fidelity (e.g. 0.01) to run NNCF's
     accuracy-aware quantization instead; None (default) is plain PTQ. ``flags``: CPU flags (tests).
+    ``keep_head_fp32``: INT8 keeps the head's last branch convs float, as the ONNX INT8 export does.
     """
     ov = import_openvino()
     out = Path(out)
@@ -178,6 +181,6 @@ def write_openvino(fp32_onnx, out, deploy, meta, imgsz, int8=False, frames=None,
         if not frames:
             raise UserError("--int8 OpenVINO export needs calibration frames (give --data)")
         inputs = [as_input(f, imgsz) for f in frames]
-        model = quantize(model, fp32_onnx, deploy, inputs, accuracy_aware, flags, log)
+        model = quantize(model, fp32_onnx, deploy, inputs, accuracy_aware, flags, log, keep_head_fp32)
     set_metadata(model, meta)
     return save_ir(model, out)

@@ -148,6 +148,30 @@ def test_overflow_fix_only_where_the_cpu_lacks_vnni(flags, fix, gnv2_ir, monkeyp
     assert len(seen["ignored_scope"].names) > 10
 
 
+@pytest.mark.parametrize("keep_head", [True, False])
+def test_quantize_head_reaches_nncf(keep_head, tmp_path, monkeypatch):
+    """``gnv2 export --format openvino-int8 --quantize-head`` leaves the head's last convs to NNCF; by default
+    they are in its ignored scope with the decode tail (as the ONNX INT8 export keeps them)."""
+    import nncf
+
+    from gnv2.export.exporter import export
+
+    seen = {}
+
+    def fake_quantize(model, dataset, **params):
+        seen.update(params)
+        return model
+
+    monkeypatch.setattr(nncf, "quantize", fake_quantize)
+    model = build_model("yolov8n", nc=2)
+    export(model, "openvino-int8", imgsz=64, out=tmp_path / "q-int8.xml", calib=2, parity=False, progress=False,
+           int8_keep_head=keep_head, log=lambda *_: None)
+    names = seen["ignored_scope"].names
+    last = [n for n in names if "/cv2.0.2/" in n or "/cv3.2.2/" in n]
+    assert any("/dfl/" in n for n in names)  # the decode tail stays float either way
+    assert bool(last) == keep_head
+
+
 @pytest.mark.parametrize("flags, expected", [({"avx512f", "amx_bf16", "amx_tile"}, "bf16"),
                                              ({"avx512f", "avx512_bf16"}, "bf16"),
                                              ({"avx2", "fma"}, "f32"), (set(), "f32")])
