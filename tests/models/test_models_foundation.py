@@ -93,6 +93,7 @@ def test_decoded_boxes_are_the_dfl_expectation_around_each_anchor_in_input_pixel
     torch.testing.assert_close(y[:, :4], torch.cat(boxes, 2), atol=1e-3, rtol=1e-5)
     torch.testing.assert_close(y[:, 4:], torch.cat(scores, 2))
     assert y.shape[-1] == 40 * 32 + 20 * 16 + 10 * 8  # every cell of the 256-wide, 320-high input, once
+    assert torch.equal(y, head.decode(maps))  # the eval route (box and class maps apart) = decoding the joined maps
 
 
 def test_fuse_keeps_outputs():
