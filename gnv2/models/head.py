@@ -94,10 +94,15 @@ class Detect(nn.Module):
     def forward(self, x):
         if self.training:
             return self.forward_maps(x, self.cv2, self.cv3)
-        return self.decode_parts([box(xi) for xi, box in zip(x, self.cv2)], [cls(xi) for xi, cls in zip(x, self.cv3)])
+        return self.decode_branches(x, self.cv2, self.cv3)
 
     def forward_maps(self, x, box_branches, cls_branches):
         return [torch.cat((box(xi), cls(xi)), 1) for xi, box, cls in zip(x, box_branches, cls_branches)]
+
+    def decode_branches(self, x, box_branches, cls_branches):
+        """The decoded output of these branches on the neck maps ``x`` (``decode_parts``)."""
+        return self.decode_parts([box(xi) for xi, box in zip(x, box_branches)],
+                                 [cls(xi) for xi, cls in zip(x, cls_branches)])
 
     def decode(self, maps):
         """The (B, 4 + nc, A) output from ``forward_maps``' per-level maps (box logits, then class logits)."""

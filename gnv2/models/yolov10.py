@@ -162,17 +162,17 @@ class v10Detect(Detect):  # noqa: N801 (the name users know from YOLOv10 configs
             if self.cv2 is None:
                 raise RuntimeError("this v10Detect was fused for one-to-one decoding; end2end=False needs the "
                                    "one-to-many branch")
-            return self.decode(self.forward_maps(x, self.cv2, self.cv3))
+            return self.decode_branches(x, self.cv2, self.cv3)
         # detached (the reference's), the one-to-one branch's gradients do not steer the shared neck
-        one2one = self.forward_maps([xi.detach() for xi in x] if self.detach_one2one else x, self.one2one_cv2,
-                                    self.one2one_cv3)
+        x_one2one = [xi.detach() for xi in x] if self.detach_one2one else x
         if self.training:
             if self.cv2 is None:
                 raise RuntimeError("this v10Detect was fused (one-to-many branch dropped); train an unfused model")
-            return {"one2many": self.forward_maps(x, self.cv2, self.cv3), "one2one": one2one}
+            return {"one2many": self.forward_maps(x, self.cv2, self.cv3),
+                    "one2one": self.forward_maps(x_one2one, self.one2one_cv2, self.one2one_cv3)}
         if self.eval_one2many and self.cv2 is not None:
             self.forward_maps(x, self.cv2, self.cv3)  # the reference's eval graph (see module docstring)
-        return self.decode(one2one)
+        return self.decode_branches(x_one2one, self.one2one_cv2, self.one2one_cv3)
 
     def bias_init(self):
         """Detect's prior on both branch sets."""
