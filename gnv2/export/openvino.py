@@ -16,7 +16,11 @@ layout ``openvino.Core.read_model`` takes. Both are written under temporary name
 first, so a crash never leaves an ``.xml`` that points at half a ``.bin``.
 
 INT8: NNCF post-training quantization (MIXED preset: symmetric per-channel weights, asymmetric
-activations, as the ONNX INT8 export), calibrated on letterboxed frames of the user's data. On CPUs without
+activations, as the ONNX INT8 export), calibrated on letterboxed frames of the user's data, with the
+activations' ranges their minimum and maximum over the frames (as the ONNX INT8 export's MinMax
+calibration), not NNCF's default of averaged per-frame extremes: trained on synth at 160 px and scored on 360
+held-out synth images, the default moved mAP50 by -1.4 / -0.6 / +1.2 pt from FP32 (GNV2 distilled, GNV2,
+YOLOv8s), MinMax by +0.2 / +0.2 / +0.2 (AMD EPYC, Zen 5). On CPUs without
 VNNI the 16-bit pair sums of ``vpmaddubsw`` saturate, so NNCF's overflow fix (7-bit weights) is enabled
 there and nowhere else. Accuracy-aware quantization (``accuracy_aware=``) reverts the layers that cost most
 until the INT8 outputs are within that drop of the FP32 IR's on the frames; off unless asked.
@@ -120,16 +124,19 @@ def quantize(model, fp32_onnx, deploy, inputs, accuracy_aware=None, flags=None, 
     head's last branch convs stay float unless ``keep_head_fp32`` is False (``--quantize-head``)."""
     nncf = import_nncf()
     from nncf.quantization.advanced_parameters import AdvancedQuantizationParameters, OverflowFix
+    from nncf.quantization.range_estimator import RangeEstimatorParametersSet
 
     vnni = has_vnni(flags)
     params = dict(
         preset=nncf.QuantizationPreset.MIXED, subset_size=len(inputs),
         ignored_scope=ignored_scope(nncf, fp32_onnx, deploy, model, last_convs=keep_head_fp32),
         advanced_parameters=AdvancedQuantizationParameters(
-            overflow_fix=OverflowFix.DISABLE if vnni else OverflowFix.ENABLE),
+            overflow_fix=OverflowFix.DISABLE if vnni else OverflowFix.ENABLE,
+            activations_range_estimator_params=RangeEstimatorParametersSet.MINMAX),
     )
     log(f"openvino int8: NNCF on {len(inputs)} frames, {len(params['ignored_scope'].names)} head nodes kept "
-        f"float, overflow fix {'off (CPU has VNNI)' if vnni else 'on (7-bit weights: CPU lacks VNNI)'}")
+        f"float, activation ranges min-max, overflow fix "
+        f"{'off (CPU has VNNI)' if vnni else 'on (7-bit weights: CPU lacks VNNI)'}")
     dataset = nncf.Dataset(inputs)
     with quiet_nncf():
         if not accuracy_aware:

@@ -144,6 +144,9 @@ def test_overflow_fix_only_where_the_cpu_lacks_vnni(flags, fix, gnv2_ir, monkeyp
 
     ov_export.quantize(ov.convert_model(str(onnx_path)), onnx_path, deploy, inputs, flags=flags, log=lambda *_: None)
     assert seen["advanced_parameters"].overflow_fix.name == fix
+    from nncf.quantization.range_estimator import RangeEstimatorParametersSet
+
+    assert seen["advanced_parameters"].activations_range_estimator_params == RangeEstimatorParametersSet.MINMAX
     assert seen["preset"] == nncf.QuantizationPreset.MIXED and seen["subset_size"] == 1
     assert len(seen["ignored_scope"].names) > 10
 
