@@ -6,8 +6,9 @@ rather than spin (``spin=False``), else the sessions waiting for their turn slow
 round visits the runners in its own order (a shuffle seeded by ``ORDER_SEED``: the same orders every run),
 because a runner pays for whatever the one before it leaves spinning: of two equal OpenVINO IRs of YOLOv8s
 (gnv2's and the reference's) timed after the torch model in a fixed order, the one right after torch took
-1.14x the other's time, 0.86x with the two swapped (AMD EPYC, Zen 5, 2 threads, libgomp's default spin). The CLI also shortens OpenMP's spin before torch
-loads for ``bench`` and ``profile`` (``gnv2.train.shorten_openmp_spin``), as it does for training.
+1.14x the other's time, 0.86x with the two swapped (AMD EPYC, Zen 5, 2 threads, libgomp's default spin).
+The CLI also shortens OpenMP's spin before torch loads for ``bench`` and ``profile``
+(``gnv2.train.shorten_openmp_spin``), as it does for training.
 Latency is the model call on a letterboxed real frame (preprocessing and NMS excluded, they are the
 same for every format). Achieved GFLOPS = the model's GFLOPs (gnv2.models.profile) at that size / median seconds.
 Formats come from the table (``gnv2.runtime.formats``); one whose runtime offers BF16 is timed at each

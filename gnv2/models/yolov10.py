@@ -168,8 +168,9 @@ class v10Detect(Detect):  # noqa: N801 (the name users know from YOLOv10 configs
         if self.training:
             if self.cv2 is None:
                 raise RuntimeError("this v10Detect was fused (one-to-many branch dropped); train an unfused model")
-            return {"one2many": self.forward_maps(x, self.cv2, self.cv3),
-                    "one2one": self.forward_maps(x_one2one, self.one2one_cv2, self.one2one_cv3)}
+            # the one-to-one maps first: the backward then sums the neck gradients in the order earlier runs did
+            one2one = self.forward_maps(x_one2one, self.one2one_cv2, self.one2one_cv3)
+            return {"one2many": self.forward_maps(x, self.cv2, self.cv3), "one2one": one2one}
         if self.eval_one2many and self.cv2 is not None:
             self.forward_maps(x, self.cv2, self.cv3)  # the reference's eval graph (see module docstring)
         return self.decode_branches(x_one2one, self.one2one_cv2, self.one2one_cv3)
