@@ -127,8 +127,9 @@ def test_int8_ir_keeps_the_head_tail_float_and_runs(tmp_path, frames):
     assert_no_partial_files(tmp_path)
 
 
-@pytest.mark.parametrize("flags, fix", [({"avx2", "avx512_vnni"}, "DISABLE"), ({"avx2"}, "ENABLE")])
-def test_overflow_fix_only_where_the_cpu_lacks_vnni(flags, fix, gnv2_ir, monkeypatch):
+@pytest.fixture
+def nncf_call(monkeypatch):
+    """nncf.quantize replaced by a recorder: the dict of keywords it was called with (the model comes back)."""
     import nncf
 
     seen = {}
@@ -138,6 +139,14 @@ def test_overflow_fix_only_where_the_cpu_lacks_vnni(flags, fix, gnv2_ir, monkeyp
         return model
 
     monkeypatch.setattr(nncf, "quantize", fake_quantize)
+    return seen
+
+
+@pytest.mark.parametrize("flags, fix", [({"avx2", "avx512_vnni"}, "DISABLE"), ({"avx2"}, "ENABLE")])
+def test_overflow_fix_only_where_the_cpu_lacks_vnni(flags, fix, gnv2_ir, nncf_call):
+    import nncf
+
+    seen = nncf_call
     xml, deploy, meta, onnx_path = gnv2_ir
     inputs = [np.zeros((1, 3, IMGSZ, IMGSZ), np.float32)]
     import openvino as ov
@@ -152,20 +161,12 @@ def test_overflow_fix_only_where_the_cpu_lacks_vnni(flags, fix, gnv2_ir, monkeyp
 
 
 @pytest.mark.parametrize("keep_head", [True, False])
-def test_quantize_head_reaches_nncf(keep_head, tmp_path, monkeypatch):
+def test_quantize_head_reaches_nncf(keep_head, tmp_path, nncf_call):
     """``gnv2 export --format openvino-int8 --quantize-head`` leaves the head's last convs to NNCF; by default
     they are in its ignored scope with the decode tail (as the ONNX INT8 export keeps them)."""
-    import nncf
-
     from gnv2.export.exporter import export
 
-    seen = {}
-
-    def fake_quantize(model, dataset, **params):
-        seen.update(params)
-        return model
-
-    monkeypatch.setattr(nncf, "quantize", fake_quantize)
+    seen = nncf_call
     model = build_model("yolov8n", nc=2)
     export(model, "openvino-int8", imgsz=64, out=tmp_path / "q-int8.xml", calib=2, parity=False, progress=False,
            int8_keep_head=keep_head, log=lambda *_: None)
