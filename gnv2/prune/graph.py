@@ -32,6 +32,7 @@ from torch import nn
 
 from gnv2.models.block import C2f
 from gnv2.models.conv import slice_conv2d
+from gnv2.prune.groups import indexed_groups
 
 # modules pruned around, never inside (their forward hard-codes widths Torch-Pruning cannot rewrite)
 KEPT_WHOLE = ("Attention", "GhostConv", "GhostConvV2", "DFCAttention", "CBAM", "ChannelAttention",
@@ -159,27 +160,28 @@ def prune_to(model, target_gflops, gflops_of, importance=DEFAULT_IMPORTANCE, img
     unfold_c2f(model)
     trace_heads(model, True)
     try:
-        size = TRACE_IMGSZ if imgsz is None else imgsz
-        example = torch.zeros(1, 3, size, size)
-        kept = []  # zoo rows whose groups Torch-Pruning mis-traces: kept whole, and the pass goes on without them
-        reached = gflops_of(model)
-        for _ in range(MAX_RETRACES):
-            pruner = tp.pruner.MetaPruner(model, example, importance=IMPORTANCES[importance](),
-                                          pruning_ratio=max_ratio, iterative_steps=steps, round_to=round_to,
-                                          ignored_layers=ignored_layers(model) + kept, output_transform=head_sum)
-            try:
-                for _ in range(steps):
-                    if reached <= target_gflops:
-                        break
-                    pruner.step()
+        with indexed_groups():  # the same groups, found without 1.6's quadratic scans
+            size = TRACE_IMGSZ if imgsz is None else imgsz
+            example = torch.zeros(1, 3, size, size)
+            kept = []  # zoo rows whose groups Torch-Pruning mis-traces: kept whole, and the pass goes on without them
+            reached = gflops_of(model)
+            for _ in range(MAX_RETRACES):
+                pruner = tp.pruner.MetaPruner(model, example, importance=IMPORTANCES[importance](),
+                                              pruning_ratio=max_ratio, iterative_steps=steps, round_to=round_to,
+                                              ignored_layers=ignored_layers(model) + kept, output_transform=head_sum)
+                try:
+                    for _ in range(steps):
+                        if reached <= target_gflops:
+                            break
+                        pruner.step()
+                        reached = gflops_of(model)
+                    break
+                except (IndexError, RuntimeError):
+                    failing = mis_traced_rows(pruner, model)
+                    if not failing or len(kept) + len(failing) > MAX_RETRACES:
+                        raise
+                    kept += failing
                     reached = gflops_of(model)
-                break
-            except (IndexError, RuntimeError):
-                failing = mis_traced_rows(pruner, model)
-                if not failing or len(kept) + len(failing) > MAX_RETRACES:
-                    raise
-                kept += failing
-                reached = gflops_of(model)
     finally:
         trace_heads(model, False)
         fold_c2f(model)
