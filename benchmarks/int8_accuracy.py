@@ -53,6 +53,13 @@ def main():
     p.add_argument("--photos", default=str(Path(__file__).resolve().parents[2] / "shared" / "data" / "coco256" / "images"))
     p.add_argument("--limit", type=int, default=128, help="photos for the agreement (default 128)")
     p.add_argument("--out", default="runs/int8_accuracy")
+    head = p.add_mutually_exclusive_group()
+    head.add_argument("--quantize-head", dest="keep_head", action="store_false", default=None,
+                      help="both INT8 formats quantize the head's last class/box convs")
+    head.add_argument("--keep-head-float", dest="keep_head", action="store_true",
+                      help="both keep them float (default: each format's own choice, gnv2 export's)")
+    p.add_argument("--runtimes", nargs="+", choices=[pr[0] for pr in PAIRS], default=[pr[0] for pr in PAIRS],
+                   help="which FP32/INT8 pairs to score (default both)")
     a = p.parse_args()
 
     from gnv2.eval.validate import validate_weights
@@ -62,16 +69,17 @@ def main():
     out = Path(a.out)
     out.mkdir(parents=True, exist_ok=True)
     photos = sorted(q for q in Path(a.photos).rglob("*") if q.suffix.lower() in (".jpg", ".jpeg", ".png"))
-    pairs = [pr for pr in PAIRS if pr[0] == "onnx" or importlib.util.find_spec("openvino")]
+    pairs = [pr for pr in PAIRS if pr[0] in a.runtimes and (pr[0] == "onnx" or importlib.util.find_spec("openvino"))]
     files, rows = {}, []
     for fmt in (f for pr in pairs for f in pr):
         suffix = {"onnx": ".onnx", "onnx-int8": "-int8.onnx", "openvino": ".xml", "openvino-int8": "-int8.xml"}[fmt]
         files[fmt] = export(a.weights, fmt, data=a.data, out=out / f"model{suffix}", parity=False, progress=False,
-                            log=lambda *_: None)
+                            int8_keep_head=a.keep_head, log=lambda *_: None)
         m = validate_weights(files[fmt], a.data, progress=False).as_dict()
         rows.append({"format": fmt, "mAP50": m["mAP50"], "mAP50-95": m["mAP50-95"]})
     base = {r["format"]: r for r in rows}
-    print(f"CPU: {cpu_model()}; weights {a.weights}; val of {a.data}; agreement on {min(a.limit, len(photos))} "
+    print(f"CPU: {cpu_model()}; weights {a.weights}; head's last convs in INT8: "
+          f"{ {None: 'each format its own', True: 'float', False: 'quantized'}[a.keep_head]}; val of {a.data}; agreement on {min(a.limit, len(photos))} "
           f"photos of {a.photos} (conf 0.1)")
     print(f"{'format':15s} {'mAP50':>7s} {'mAP50-95':>9s} {'d mAP50 (pt)':>13s} {'boxes kept':>11s} {'mean IoU':>9s}")
     for fp32, int8 in pairs:

@@ -22,8 +22,12 @@ def add_arguments(p):
                    help=f"--nms detections kept per image (default {deploy['max_det']})")
     p.add_argument("--data", default=None, help="data YAML: INT8 calibration (and parity) images")
     p.add_argument("--calib", type=int, default=None, help="INT8 calibration frames (default 300)")
-    p.add_argument("--quantize-head", action="store_true",
-                   help="INT8: quantize the last detect convs too (default keeps them and the DFL in FP32)")
+    head = p.add_mutually_exclusive_group()
+    head.add_argument("--quantize-head", dest="int8_keep_head", action="store_false", default=None,
+                      help="INT8: quantize the head's last class/box convs (openvino-int8's default)")
+    head.add_argument("--keep-head-float", dest="int8_keep_head", action="store_true",
+                      help="INT8: keep the head's last class/box convs float (onnx-int8's default); the DFL "
+                           "and decode stay float in every INT8 format")
     p.add_argument("--int8-weights", default="auto", choices=("auto", "8", "7"),
                    help="INT8 weight bits: 7 avoids onnxruntime's 16-bit saturation on CPUs without VNNI; "
                         "auto (default) writes both and keeps the one closer to FP32 on this CPU")
@@ -38,7 +42,7 @@ def run(args):
 
     path = export(args.weights, args.format, imgsz=args.imgsz, batch=args.batch, dynamic=args.dynamic,
                   opset=args.opset, nms=args.nms, data=args.data, out=args.out, conf=args.conf, iou=args.iou,
-                  max_det=args.max_det, calib=args.calib, int8_keep_head=not args.quantize_head,
+                  max_det=args.max_det, calib=args.calib, int8_keep_head=args.int8_keep_head,
                   int8_weights=args.int8_weights,
                   parity=not args.no_parity, keep_on_parity_fail=args.keep_on_parity_fail)
     print(f"exported {path}")

@@ -30,14 +30,16 @@ def default_out(model, weights, fmt):
 
 
 def export(model, format="onnx", imgsz=None, batch=1, dynamic=False, opset=17, nms=False, data=None, out=None,
-           conf=None, iou=None, max_det=None, calib=None, int8_keep_head=True, int8_weights="auto", parity=True,
+           conf=None, iou=None, max_det=None, calib=None, int8_keep_head=None, int8_weights="auto", parity=True,
            parity_images=4, progress=True, keep_on_parity_fail=False, log=print):
     """Export ``model`` (DetectionModel, ``.pt`` path or zoo name) to ``format``; returns the written path.
 
     ``imgsz``, ``conf``, ``iou``, ``max_det`` left out are the model's deploy card's (its trained size and
     best-F1 confidence, else configs/deploy/defaults.yaml); ``nms`` bakes the thresholds into ONNX graphs.
     ``data`` is the dataset YAML whose images calibrate INT8 (``calib`` frames) and, failing coco256, check
-    parity; ``int8_weights`` is "8", "7" or "auto" (``gnv2.export.int8``: the one closer to FP32 on this CPU).
+    parity; ``int8_keep_head`` keeps the head's last branch convs float in INT8 (True), quantizes them (False),
+    or leaves it to the format's writer (None: ONNX INT8 keeps them, OpenVINO INT8 quantizes them, as the
+    reference's NNCF export does); ``int8_weights`` is "8", "7" or "auto" (``gnv2.export.int8``: the one closer to FP32 on this CPU).
     A file that fails its parity check is removed (ParityError, exit code 4) unless ``keep_on_parity_fail``.
     """
     fmt = get_format(format, export_formats())
@@ -65,7 +67,8 @@ def export(model, format="onnx", imgsz=None, batch=1, dynamic=False, opset=17, n
             frames = calibration(fmt, data, calib)
             call_with(resolve(fmt.writer), fp32, out, deploy=deploy, meta=meta, imgsz=card.size, batch=batch,
                       dynamic=dynamic, int8=fmt.int8 or frames is not None, frames=frames,
-                      keep_head_fp32=int8_keep_head, weight_bits=int8_weights, progress=progress, log=log)
+                      weight_bits=int8_weights, progress=progress, log=log,
+                      **({} if int8_keep_head is None else {"keep_head_fp32": bool(int8_keep_head)}))
     if parity:
         report = run_parity(deploy, out, fmt, card.size, nms, data, parity_images)
         log(report.line())

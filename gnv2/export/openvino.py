@@ -119,9 +119,9 @@ def output_fidelity(compiled_fp32, frames):
     return validate
 
 
-def quantize(model, fp32_onnx, deploy, inputs, accuracy_aware=None, flags=None, log=print, keep_head_fp32=True):
+def quantize(model, fp32_onnx, deploy, inputs, accuracy_aware=None, flags=None, log=print, keep_head_fp32=False):
     """The NNCF INT8 version of the FP32 IR ``model``, calibrated on ``inputs`` ((1, 3, S, S) arrays); the
-    head's last branch convs stay float unless ``keep_head_fp32`` is False (``--quantize-head``)."""
+    head's last branch convs are quantized too unless ``keep_head_fp32`` (``--keep-head-float``)."""
     nncf = import_nncf()
     from nncf.quantization.advanced_parameters import AdvancedQuantizationParameters, OverflowFix
     from nncf.quantization.range_estimator import RangeEstimatorParametersSet
@@ -170,14 +170,21 @@ def save_ir(model, out):
 
 
 def write_openvino(fp32_onnx, out, deploy, meta, imgsz, int8=False, frames=None, log=print, accuracy_aware=None,
-                   flags=None, keep_head_fp32=True):
+                   flags=None, keep_head_fp32=False):
     """Write the OpenVINO IR of the FP32 ONNX export ``fp32_onnx`` to ``out`` (``.xml``; ``.bin`` beside it).
 
     ``deploy``: the fused FP32 torch model the ONNX was traced from (names its head nodes for INT8).
     ``int8``: NNCF post-training quantization calibrated on ``frames`` (BGR images or letterboxed
     (1, 3, S, S) arrays). ``accuracy_aware``: a maximum drop of output fidelity (e.g. 0.01) to run NNCF's
     accuracy-aware quantization instead; None (default) is plain PTQ. ``flags``: CPU flags (tests).
-    ``keep_head_fp32``: INT8 keeps the head's last branch convs float, as the ONNX INT8 export does.
+    ``keep_head_fp32``: INT8 keeps the head's last branch convs float, as the ONNX INT8 export does. Off by
+    default, as in the reference's NNCF export: OpenVINO quantizes a conv's inputs and weights and hands its
+    sum on in float (the DFL after it stays float), so the logits take no INT8 steps. Measured on the distilled
+    GNV2 / GNV2 / YOLOv8s of ``benchmarks/compress.py --quick`` (``benchmarks/int8_accuracy.py``, 360 held-out
+    synth images, 128 coco256 photos; AMD EPYC Zen 5): mAP50 against the FP32 IR +0.3 / +0.2 / +0.2 pt with
+    the convs quantized, +0.2 / +0.2 / +0.2 with them float, boxes kept 99.1 / 98.4 / 99.8% against
+    98.9 / 98.4 / 99.7%; YOLOv8s at 640 with an FP32 rest (a CPU without BF16) 1.010x the reference's INT8 IR
+    against 1.024x with them float (150 shuffled rounds; equal at 320 and with a BF16 rest).
     """
     ov = import_openvino()
     out = Path(out)

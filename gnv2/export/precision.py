@@ -3,7 +3,8 @@
 Two parts of a YOLOv8-style head are precision-sensitive: the decode tail (DFL softmax and expectation,
 anchor arithmetic in input pixels, sigmoid; FP16 spacing is 0.5 px at 640) and the last 1x1 conv of
 each box/class branch (its logits feed a softmax over 16 bins, where INT8 steps move boxes by whole
-pixels). Both are cheap, so keeping them FP32 costs little time. Nodes are found by the TorchScript
+pixels). Both are cheap, so keeping them FP32 costs little time. OpenVINO INT8 keeps only the tail float by
+default (its reason and figures: ``gnv2.export.openvino.write_openvino``). Nodes are found by the TorchScript
 exporter's scope names (``/layers.22/cv2.0/cv2.0.2/Conv``), derived from the torch module tree.
 """
 

@@ -97,7 +97,7 @@ def test_batch_of_two_on_a_batch_one_ir(gnv2_ir, frames):
     np.testing.assert_array_equal(both[1:], backend.run(x[1:]))
 
 
-def test_int8_ir_keeps_the_head_tail_float_and_runs(tmp_path, frames):
+def test_int8_ir_keeps_the_decode_tail_float_and_runs(tmp_path, frames):
     import openvino as ov
 
     lines = []
@@ -118,10 +118,10 @@ def test_int8_ir_keeps_the_head_tail_float_and_runs(tmp_path, frames):
     convs = {op.get_friendly_name(): quantized(op) for op in ir.get_ops() if op.get_type_name() == "Convolution"}
     assert convs["/layers.0/conv/Conv/WithoutBiases"]  # the backbone is INT8
     assert convs["/layers.22/cv2.0/cv2.0.0/conv/Conv/WithoutBiases"]  # so are the head branches' first convs
-    assert not convs["/layers.22/cv2.0/cv2.0.2/Conv/WithoutBiases"]  # their last convs stay float
-    assert not convs["/layers.22/cv3.2/cv3.2.2/Conv/WithoutBiases"]
-    assert not convs["/layers.22/dfl/conv/Conv"]  # the DFL expectation
-    assert sum(convs.values()) == len(convs) - 7
+    assert convs["/layers.22/cv2.0/cv2.0.2/Conv/WithoutBiases"]  # and their last convs (the reference's scope;
+    assert convs["/layers.22/cv3.2/cv3.2.2/Conv/WithoutBiases"]  # --keep-head-float: test below)
+    assert not convs["/layers.22/dfl/conv/Conv"]  # the DFL expectation stays float
+    assert sum(convs.values()) == len(convs) - 1
     out = ovb.OpenVinoBackend(xml, threads=1).run(np.zeros((1, 3, 64, 64), np.float32))
     assert out.shape == (1, 6, 84) and np.isfinite(out).all()
     assert_no_partial_files(tmp_path)
@@ -160,10 +160,10 @@ def test_overflow_fix_only_where_the_cpu_lacks_vnni(flags, fix, gnv2_ir, nncf_ca
     assert len(seen["ignored_scope"].names) > 10
 
 
-@pytest.mark.parametrize("keep_head", [True, False])
-def test_quantize_head_reaches_nncf(keep_head, tmp_path, nncf_call):
-    """``gnv2 export --format openvino-int8 --quantize-head`` leaves the head's last convs to NNCF; by default
-    they are in its ignored scope with the decode tail (as the ONNX INT8 export keeps them)."""
+@pytest.mark.parametrize("keep_head", [None, True, False])
+def test_the_head_choice_reaches_nncf(keep_head, tmp_path, nncf_call):
+    """OpenVINO INT8 leaves the head's last convs to NNCF by default (``--quantize-head``, as the reference's
+    export does); ``--keep-head-float`` puts them in its ignored scope with the decode tail, as ONNX INT8 does."""
     from gnv2.export.exporter import export
 
     seen = nncf_call
@@ -173,7 +173,18 @@ def test_quantize_head_reaches_nncf(keep_head, tmp_path, nncf_call):
     names = seen["ignored_scope"].names
     last = [n for n in names if "/cv2.0.2/" in n or "/cv3.2.2/" in n]
     assert any("/dfl/" in n for n in names)  # the decode tail stays float either way
-    assert bool(last) == keep_head
+    assert bool(last) == bool(keep_head)
+
+
+@pytest.mark.parametrize("flags, keep_head", [([], None), (["--quantize-head"], False), (["--keep-head-float"], True)])
+def test_export_cli_head_flags(flags, keep_head):
+    """No flag leaves the choice to each format's writer; the two flags exclude each other."""
+    from gnv2.cli import build_parser
+
+    args = build_parser().parse_args(["export", "--weights", "w.pt", "--format", "openvino-int8", *flags])
+    assert args.int8_keep_head is keep_head
+    with pytest.raises(SystemExit):
+        build_parser().parse_args(["export", "--weights", "w.pt", "--quantize-head", "--keep-head-float"])
 
 
 @pytest.mark.parametrize("flags, expected", [({"avx512f", "amx_bf16", "amx_tile"}, "bf16"),
