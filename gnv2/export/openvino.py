@@ -5,8 +5,9 @@ faster: OpenVINO's torch frontend keeps the head's anchor arithmetic (Range/Shap
 150 ops more on YOLOv8s and 260 on GNV2) that onnxslim folded into constants. Interleaved on a 2-core
 Sapphire Rapids at 320 (benchmarks/openvino_ir.py), the torch-built IR took 1.03-1.05x (YOLOv8s) and
 1.13-1.16x (GNV2) the ONNX-built one's time in FP32, 1.06-1.11x and 1.24x in BF16. The ONNX path also
-keeps the node names ``gnv2.export.precision`` knows, so the INT8 IR keeps float exactly the nodes the ONNX
-INT8 export keeps (the DFL/decode tail and the last conv of every head branch). Weights stay FP32 in the
+keeps the node names ``gnv2.export.precision`` knows, so the INT8 IR can keep float the nodes the ONNX INT8
+export keeps (the DFL/decode tail always; the last conv of every head branch with ``keep_head_fp32``); it
+also keeps GhostNetV2's 1xk / kx1 depthwise convs float (``directional_depthwise``). Weights stay FP32 in the
 file (``compress_to_fp16=False``): the precision a runtime computes in belongs to the CPU it runs on,
 chosen when the IR is compiled (``runtime.openvino_backend``).
 
@@ -81,15 +82,35 @@ def as_input(frame, imgsz):
 
 
 def ignored_scope(nncf, fp32_onnx, deploy, model, last_convs=True):
-    """The head's decode tail and (``last_convs``) its last branch convs, the ONNX INT8 export's FP32 nodes, as
-    an IgnoredScope.
+    """The head's decode tail and (``last_convs``) its last branch convs, the ONNX INT8 export's FP32 nodes, and
+    the directional depthwise convs (``directional_depthwise``), as an IgnoredScope.
 
     OpenVINO's ONNX reader names each op after its ONNX node and splits a biased Conv into
     ``NAME/WithoutBiases`` (the Convolution) and ``NAME`` (the bias Add): both are kept float.
     """
     keep = set(full_precision_nodes(load_onnx_proto(fp32_onnx), deploy, last_convs=last_convs))
     names = [op.get_friendly_name() for op in model.get_ops()]
-    return nncf.IgnoredScope(names=[n for n in names if n in keep or n.rsplit("/", 1)[0] in keep], validate=False)
+    head = [n for n in names if n in keep or n.rsplit("/", 1)[0] in keep]
+    return nncf.IgnoredScope(names=head + directional_depthwise(model), validate=False)
+
+
+def directional_depthwise(model):
+    """Names of the IR's depthwise convs with a 1xk or kx1 kernel (GhostNetV2's DFC gates), left float in INT8.
+
+    oneDNN runs an INT8 depthwise conv on its brgemm kernel only for square kernels; the 1x5 and 5x1 ones fall
+    to its older jit kernel. Timed per layer on GNV2 at 320 (OpenVINO 2026.5, AMD EPYC Zen 5, 2 threads): the
+    ten 5x1 convs took 0.86 ms in INT8 against 0.51 ms in BF16, the ten 1x5 ones 0.45 against 0.15 ms (the 3x3
+    and 5x5 depthwise convs are quicker in BF16 too, but leaving those float as well made the model slower).
+    GNV2's INT8 IR with them float, against all of them quantized, 150 shuffled rounds, two runs: BF16 rest
+    0.93-0.97x at 320 and 0.95x at 640; FP32 rest (a CPU without BF16) 0.98-0.99x at 320, 1.01x at 640.
+    """
+    names = []
+    for op in model.get_ops():
+        if op.get_type_name() == "GroupConvolution":
+            kh, kw = list(op.input_value(1).get_partial_shape().to_shape())[-2:]
+            if (kh == 1) != (kw == 1):
+                names.append(op.get_friendly_name())
+    return names
 
 
 @contextlib.contextmanager
@@ -134,8 +155,9 @@ def quantize(model, fp32_onnx, deploy, inputs, accuracy_aware=None, flags=None, 
             overflow_fix=OverflowFix.DISABLE if vnni else OverflowFix.ENABLE,
             activations_range_estimator_params=RangeEstimatorParametersSet.MINMAX),
     )
-    log(f"openvino int8: NNCF on {len(inputs)} frames, {len(params['ignored_scope'].names)} head nodes kept "
-        f"float, activation ranges min-max, overflow fix "
+    directional = len(directional_depthwise(model))
+    log(f"openvino int8: NNCF on {len(inputs)} frames, {len(params['ignored_scope'].names) - directional} head "
+        f"nodes and {directional} 1xk/kx1 depthwise convs kept float, activation ranges min-max, overflow fix "
         f"{'off (CPU has VNNI)' if vnni else 'on (7-bit weights: CPU lacks VNNI)'}")
     dataset = nncf.Dataset(inputs)
     with quiet_nncf():

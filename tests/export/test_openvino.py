@@ -160,6 +160,24 @@ def test_overflow_fix_only_where_the_cpu_lacks_vnni(flags, fix, gnv2_ir, nncf_ca
     assert len(seen["ignored_scope"].names) > 10
 
 
+def test_the_dfc_gates_directional_depthwise_convs_stay_float(gnv2_ir, nncf_call):
+    """GNV2's 1x5 / 5x1 depthwise convs (two per DFC gate) are in NNCF's ignored scope, and no other conv."""
+    import openvino as ov
+
+    xml, deploy, meta, onnx_path = gnv2_ir
+    ir = ov.convert_model(str(onnx_path))
+    names = ov_export.directional_depthwise(ir)
+    gates = sum(type(m).__name__ == "DFCAttention" for m in deploy.modules())
+    assert gates > 0 and len(names) == 2 * gates
+    assert all("/horizontal/" in n or "/vertical/" in n for n in names)
+    ov_export.quantize(ir, onnx_path, deploy, [np.zeros((1, 3, IMGSZ, IMGSZ), np.float32)], log=lambda *_: None)
+    ignored = set(nncf_call["ignored_scope"].names)
+    assert set(names) <= ignored
+    square = [op.get_friendly_name() for op in ir.get_ops() if op.get_type_name() == "GroupConvolution"
+              and op.get_friendly_name() not in names]
+    assert square and not ignored & set(square)  # the 3x3 / 5x5 depthwise convs are quantized
+
+
 @pytest.mark.parametrize("keep_head", [None, True, False])
 def test_the_head_choice_reaches_nncf(keep_head, tmp_path, nncf_call):
     """OpenVINO INT8 leaves the head's last convs to NNCF by default (``--quantize-head``, as the reference's
