@@ -39,7 +39,8 @@ def export(model, format="onnx", imgsz=None, batch=1, dynamic=False, opset=17, n
     ``data`` is the dataset YAML whose images calibrate INT8 (``calib`` frames) and, failing coco256, check
     parity; ``int8_keep_head`` keeps the head's last branch convs float in INT8 (True), quantizes them (False),
     or leaves it to the format's writer (None: ONNX INT8 keeps them, OpenVINO INT8 quantizes them, as the
-    reference's NNCF export does); ``int8_weights`` is "8", "7" or "auto" (``gnv2.export.int8``: the one closer to FP32 on this CPU).
+    reference's NNCF export does); ``int8_weights`` is "8", "7" or "auto" (``gnv2.export.int8``: the one
+    closer to FP32 on this CPU).
     A file that fails its parity check is removed (ParityError, exit code 4) unless ``keep_on_parity_fail``.
     """
     fmt = get_format(format, export_formats())
