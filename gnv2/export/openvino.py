@@ -205,8 +205,9 @@ def write_openvino(fp32_onnx, out, deploy, meta, imgsz, int8=False, frames=None,
     GNV2 / GNV2 / YOLOv8s of ``benchmarks/compress.py --quick`` (``benchmarks/int8_accuracy.py``, 360 held-out
     synth images, 128 coco256 photos; AMD EPYC Zen 5; the DFC gates' convs still quantized then): mAP50
     against the FP32 IR +0.3 / +0.2 / +0.2 pt with the convs quantized, +0.2 / +0.2 / +0.2 with them float,
-    boxes kept 99.1 / 98.4 / 99.8% against 98.9 / 98.4 / 99.7%; YOLOv8s at 640 with an FP32 rest (a CPU without BF16) 1.010x the reference's INT8 IR
-    against 1.024x with them float (150 shuffled rounds; equal at 320 and with a BF16 rest).
+    boxes kept 99.1 / 98.4 / 99.8% against 98.9 / 98.4 / 99.7%; YOLOv8s at 640 with an FP32 rest (a CPU
+    without BF16) 1.010x the reference's INT8 IR against 1.024x with them float (150 shuffled rounds; equal at
+    320 and with a BF16 rest).
     """
     ov = import_openvino()
     out = Path(out)
