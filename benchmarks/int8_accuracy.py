@@ -78,9 +78,9 @@ def main():
         m = validate_weights(files[fmt], a.data, progress=False).as_dict()
         rows.append({"format": fmt, "mAP50": m["mAP50"], "mAP50-95": m["mAP50-95"]})
     base = {r["format"]: r for r in rows}
-    print(f"CPU: {cpu_model()}; weights {a.weights}; head's last convs in INT8: "
-          f"{ {None: 'each format its own', True: 'float', False: 'quantized'}[a.keep_head]}; val of {a.data}; agreement on {min(a.limit, len(photos))} "
-          f"photos of {a.photos} (conf 0.1)")
+    head_scope = {None: "each format's own choice", True: "float", False: "quantized"}[a.keep_head]
+    print(f"CPU: {cpu_model()}; weights {a.weights}; head's last convs in INT8: {head_scope}; val of {a.data}; "
+          f"agreement on {min(a.limit, len(photos))} photos of {a.photos} (conf 0.1)")
     print(f"{'format':15s} {'mAP50':>7s} {'mAP50-95':>9s} {'d mAP50 (pt)':>13s} {'boxes kept':>11s} {'mean IoU':>9s}")
     for fp32, int8 in pairs:
         share, iou, total = agreement(files[fp32], files[int8], photos, a.limit)
