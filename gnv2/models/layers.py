@@ -69,8 +69,8 @@ class HardSigmoidAsClamp(nn.Module):
 
     ONNX's HardSigmoid op runs in OpenVINO on its reference kernel with a layout reorder on each side (three
     nodes per SE gate, five gates in GhostNetV2); the multiply, add and clip it fuses into the 1x1 conv before
-    them. Interleaved A/B of GNV2's OpenVINO INT8 IR at 320 with it (AMD EPYC, Zen 5, 2 threads): 1.5-2% faster
-    with a BF16 rest, within noise with an FP32 one."""
+    them. Interleaved A/B of GNV2's OpenVINO INT8 IR with and without it (AMD EPYC, Zen 5, 2 threads, 60 rounds):
+    at 320 1.2-2.9% faster with a BF16 rest (four runs), -1.6 / +0.3% with an FP32 one; at 640 within 0.5%."""
 
     def forward(self, x):
         return (x * (1 / 6) + 0.5).clamp(0.0, 1.0)
