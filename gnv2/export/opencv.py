@@ -9,9 +9,7 @@ into the MatMul wrongly). Here both are re-expressed with ops those versions hav
 4-D maps, channel slices, softmax over axis 1, a grouped 1x1 convolution for the DFL expectation,
 elementwise maths with constant anchor maps, and one 2-D matmul pair per attention head. The maths
 and the output are the plain export's ((B, 4 + nc, A): xywh in input pixels, sigmoid scores, levels
-in order, anchors row-major), so every gnv2 runtime reads the file as it reads any raw export. The
-hard-sigmoid gates stay ONNX HardSigmoid ops here (the fused model's Clip takes its bounds as inputs, which
-4.5/4.6 do not read).
+in order, anchors row-major), so every gnv2 runtime reads the file as it reads any raw export.
 
 A C++ program cannot read ONNX metadata through cv::dnn, so a ``<file>.json`` sidecar carries what
 the SLAM example needs (class names, input size, whether the head is one-to-one) in the subset of
@@ -121,21 +119,8 @@ def opencv_model(model, nms=False, dynamic=False, batch=1):
                         f"--imgsz you will run")
     model = copy.deepcopy(model)
     swap_attention(model)
-    keep_hardsigmoids(model)
     model.layers[-1] = OpenCVDecode(model.layers[-1])
     return model
-
-
-class OpenCVHardSigmoid(nn.Hardsigmoid):
-    """``nn.Hardsigmoid`` kept as ONNX's HardSigmoid by ``Model.fuse`` (which swaps only the plain class for a
-    multiply, add and clip): OpenCV 4.5/4.6 read Clip only with attribute bounds (opset < 11), not inputs."""
-
-
-def keep_hardsigmoids(model):
-    for parent in list(model.modules()):
-        for name, child in parent.named_children():
-            if type(child) is nn.Hardsigmoid:
-                setattr(parent, name, OpenCVHardSigmoid())
 
 
 def sidecar_path(onnx_path):

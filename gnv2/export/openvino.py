@@ -9,7 +9,9 @@ keeps the node names ``gnv2.export.precision`` knows, so the INT8 IR can keep fl
 export keeps (the DFL/decode tail always; the last conv of every head branch with ``keep_head_fp32``); it
 also keeps GhostNetV2's 1xk / kx1 depthwise convs float (``directional_depthwise``). Weights stay FP32 in the
 file (``compress_to_fp16=False``): the precision a runtime computes in belongs to the CPU it runs on,
-chosen when the IR is compiled (``runtime.openvino_backend``).
+chosen when the IR is compiled (``runtime.openvino_backend``). Hard-sigmoid gates (GhostNetV2's SE) are
+rewritten as a multiply, an add and a clamp (``fusable_hardsigmoids``), which the CPU plugin fuses into the
+conv before them.
 
 The files are ``<name>.xml`` and ``<name>.bin`` side by side, not the reference's ``*_openvino_model/``
 folder: one path names the model (the format table dispatches on its ``.xml`` suffix), and it is the
@@ -169,6 +171,29 @@ def quantize(model, fp32_onnx, deploy, inputs, accuracy_aware=None, flags=None, 
                                                    **params)
 
 
+def fusable_hardsigmoids(model) -> int:
+    """Rewrite every HardSigmoid of ``model`` (an ``ov.Model``, in place) as ``clamp(alpha * x + beta, 0, 1)``;
+    how many.
+
+    The CPU plugin runs HardSigmoid on its reference kernel with a layout reorder on each side (three nodes
+    per SE gate: five gates in GhostNetV2), and fuses the multiply, add and clamp into the 1x1 conv before
+    them. Interleaved A/B of GNV2's INT8 IR with and without it (AMD EPYC, Zen 5, 2 threads): at 320 with a
+    BF16 rest 1.2% faster (150 rounds; the same graph written in torch, 1.2-2.9% in four 60-round runs), with
+    an FP32 one -1.6 / +0.3%; at 640 within 0.5%. Done here, not in the ONNX file: ONNX Runtime fuses
+    HardSigmoid into its conv itself (written as Mul/Add/Clip there it ran 10 more nodes), and OpenCV 4.5/4.6
+    read Clip only with attribute bounds."""
+    import openvino.opset13 as ops
+
+    gates = [op for op in model.get_ordered_ops() if op.get_type_name() == "HardSigmoid"]
+    for gate in gates:
+        x, alpha, beta = (gate.input_value(i) for i in range(3))
+        name = gate.get_friendly_name()
+        scaled = ops.add(ops.multiply(x, alpha, name=f"{name}/scale"), beta, name=f"{name}/shift")
+        clamped = ops.clamp(scaled, 0.0, 1.0, name=name)
+        gate.output(0).replace(clamped.output(0))
+    return len(gates)
+
+
 def save_ir(model, out):
     """``ov.save_model`` into a temp folder beside ``out``, fsync, then rename ``.bin`` and ``.xml`` into place."""
     ov = import_openvino()
@@ -214,6 +239,7 @@ def write_openvino(fp32_onnx, out, deploy, meta, imgsz, int8=False, frames=None,
     if out.suffix.lower() != ".xml":
         raise UserError(f"{out}: an OpenVINO IR is written as NAME.xml (with NAME.bin beside it)")
     model = ov.convert_model(str(fp32_onnx))
+    fusable_hardsigmoids(model)
     if int8:
         if not frames:
             raise UserError("--int8 OpenVINO export needs calibration frames (give --data)")

@@ -61,25 +61,3 @@ class SqueezeExcite(nn.Module):
 
     def forward(self, x):
         return x * self.gate(self.expand(self.act(self.reduce(self.pool(x)))))
-
-
-class HardSigmoidAsClamp(nn.Module):
-    """``hardsigmoid(x) = clamp(x / 6 + 1/2, 0, 1)`` written as a multiply, an add and a clip: the deploy form of
-    ``nn.Hardsigmoid`` (``Model.fuse``), equal to float rounding.
-
-    ONNX's HardSigmoid op runs in OpenVINO on its reference kernel with a layout reorder on each side (three
-    nodes per SE gate, five gates in GhostNetV2); the multiply, add and clip it fuses into the 1x1 conv before
-    them. Interleaved A/B of GNV2's OpenVINO INT8 IR with and without it (AMD EPYC, Zen 5, 2 threads, 60 rounds):
-    at 320 1.2-2.9% faster with a BF16 rest (four runs), -1.6 / +0.3% with an FP32 one; at 640 within 0.5%."""
-
-    def forward(self, x):
-        return (x * (1 / 6) + 0.5).clamp(0.0, 1.0)
-
-
-def deploy_hardsigmoids(module: nn.Module) -> int:
-    """Swap every ``nn.Hardsigmoid`` inside ``module`` for ``HardSigmoidAsClamp`` (in place); how many."""
-    swaps = [(parent, name) for parent in module.modules() for name, child in parent.named_children()
-             if type(child) is nn.Hardsigmoid]
-    for parent, name in swaps:
-        setattr(parent, name, HardSigmoidAsClamp())
-    return len(swaps)

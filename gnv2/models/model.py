@@ -6,7 +6,6 @@ import torch
 from torch import nn
 
 from gnv2.models.conv import fuse_children
-from gnv2.models.layers import deploy_hardsigmoids
 from gnv2.models.parser import build_layers, pick_scale, read_rows
 from gnv2.models.widths import apply_widths
 
@@ -87,8 +86,5 @@ class DetectionModel(nn.Module):
         return torch.tensor([size / s for s in shapes], dtype=torch.float32)
 
     def fuse(self):
-        """Fold BN into convs (and any re-parameterisable branches) for inference, children first; hard-sigmoid
-        gates in their deploy form (``HardSigmoidAsClamp``)."""
-        fuse_children(self)
-        deploy_hardsigmoids(self)
-        return self
+        """Fold BN into convs (and any re-parameterisable branches) for inference; children first."""
+        return fuse_children(self)

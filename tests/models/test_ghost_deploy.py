@@ -1,5 +1,4 @@
-"""GhostNetV2's deploy form: fused bottlenecks without a DFC gate or SE send ghost1's halves to the next convs apart;
-hard-sigmoid gates become a multiply, add and clip.
+"""GhostNetV2's deploy form: fused bottlenecks without a DFC gate or SE send ghost1's halves to the next convs apart.
 
 The fused model must compute what the fused model without that path computes (float rounding: the 1x1 conv's
 sum is split in two), keep its parameter count (the weights are sliced, not copied twice), leave DFC and SE
@@ -14,7 +13,6 @@ from torch import nn
 from gnv2.models import build_model
 from gnv2.models import ghostnetv2 as ghost
 from gnv2.models.ghostnetv2 import GhostBottleneckV2, HalvesToProjection
-from gnv2.models.layers import HardSigmoidAsClamp
 from gnv2.runtime.backends import deploy_copy
 
 
@@ -87,27 +85,3 @@ def test_the_exported_graph_has_two_concats_fewer(tmp_path):
         torch.onnx.export(fused(model, split), torch.rand(1, 3, 64, 64), str(path), dynamo=False, opset_version=17)
         counts.append(sum(n.op_type == "Concat" for n in onnx.load(str(path)).graph.node))
     assert counts[1] == counts[0] - 2
-
-
-def test_hard_sigmoid_deploy_form_equals_it_on_every_branch():
-    x = torch.cat([torch.linspace(-8, 8, 2001), torch.tensor([-3.0, 3.0, 0.0, float("inf"), -float("inf")])])
-    got, want = HardSigmoidAsClamp()(x), nn.Hardsigmoid()(x)
-    assert float((got - want).abs().max()) <= 1e-6
-    assert got.min() == 0.0 and got.max() == 1.0  # both flat parts exact
-
-
-def test_fused_models_carry_no_onnx_hardsigmoid(tmp_path):
-    torch.manual_seed(0)
-    model = randomise_norms(build_model("gnv2", nc=2)).eval()  # five SE gates (blocks 3, 4, 9, 10, 11)
-    deploy = deploy_copy(model)
-    assert sum(isinstance(m, HardSigmoidAsClamp) for m in deploy.modules()) == 5
-    assert not any(type(m) is nn.Hardsigmoid for m in deploy.modules())
-    assert sum(type(m) is nn.Hardsigmoid for m in model.modules()) == 5  # the caller's model keeps its gates
-    x = torch.rand(1, 3, 96, 96)
-    with torch.no_grad():
-        want, got = model(x), deploy(x)
-    assert float((got - want).abs().max()) <= 1e-4 * float(want.abs().max())
-    path = tmp_path / "gnv2.onnx"
-    torch.onnx.export(deploy, x, str(path), dynamo=False, opset_version=17)
-    ops = [n.op_type for n in onnx.load(str(path)).graph.node]
-    assert "HardSigmoid" not in ops and ops.count("Clip") >= 5
