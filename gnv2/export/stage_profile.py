@@ -35,7 +35,9 @@ def openvino_profile(xml, x, stages, threads=None, precision="fp32", runs=10):
     config = {hints.inference_precision: "f32" if precision == "fp32" else precision, "PERF_COUNT": True,
               hints.performance_mode: hints.PerformanceMode.LATENCY, props.num_streams: 1,
               props.inference_num_threads: int(threads or cpu_threads()), "ENABLE_CPU_PINNING": False}
-    request = core.compile_model(model, "CPU", config).create_infer_request()
+    compiled = core.compile_model(model, "CPU", config)
+    fused_from = original_layers(compiled)
+    request = compiled.create_infer_request()
     request.infer({0: x})  # warm-up: first-run kernel selection is not the steady state
     per_op, per_stage = {}, {}
     for _ in range(runs):
@@ -46,9 +48,25 @@ def openvino_profile(xml, x, stages, threads=None, precision="fp32", runs=10):
             us = info.real_time.total_seconds() * 1e6
             op = f"{info.node_type} ({info.exec_type})"
             per_op[op] = per_op.get(op, 0.0) + us
-            stage = stage_of(info.node_name, stages)
+            stage = node_stage(info.node_name, fused_from, stages)
             per_stage[stage] = per_stage.get(stage, 0.0) + us
     return shares(per_op, "op", runs), shares(per_stage, "stage", runs)
+
+
+def node_stage(name, fused_from, stages):
+    """The stage of a runtime node: by its own name, else by the layers fused into it (``original_layers``)."""
+    return stage_of(name if LAYER.search(name) else fused_from.get(name, ""), stages)
+
+
+def original_layers(compiled) -> dict:
+    """{runtime node name: the original layers fused into it, comma-joined}: a node the CPU plugin renamed
+    while fusing (a conv that took in a multiply, say) keeps its stage through the layers it took in."""
+    names = {}
+    for op in compiled.get_runtime_model().get_ordered_ops():
+        rt = op.get_rt_info()
+        if "originalLayersNames" in rt:
+            names[op.get_friendly_name()] = str(rt["originalLayersNames"].astype(str))
+    return names
 
 
 def shares(micros, label, runs):

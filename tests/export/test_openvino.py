@@ -398,3 +398,19 @@ def test_val_scores_an_ir_as_it_scores_the_onnx(gnv2_ir, frames):
     a, b = ir(x), ref(x)
     assert a.shape == b.shape == (2, 4 + 2, b.shape[2])
     assert float(np.corrcoef(a.flatten().numpy(), b.flatten().numpy())[0, 1]) > 0.999
+
+
+@pytest.mark.parametrize("int8", [False, True])
+def test_every_conv_of_the_ir_profiles_in_a_model_stage(int8, frames, tmp_path):
+    """Fused nodes the CPU plugin renames (GNV2's SE convs take in the gate's multiply as ``Multiply_N``)
+    keep their stage through the layers fused into them; only layout changes count as ``layout``."""
+    from gnv2.export.bench import layer_stages
+    from gnv2.export.stage_profile import node_stage, original_layers
+
+    xml, deploy, _, _ = export_ir("gnv2", tmp_path, int8=int8, frames=frames if int8 else None)
+    compiled = ovb.import_openvino().Core().compile_model(str(xml), "CPU")
+    fused_from, stages = original_layers(compiled), layer_stages(deploy)
+    convs = [op.get_friendly_name() for op in compiled.get_runtime_model().get_ordered_ops()
+             if str(op.get_rt_info()["layerType"].astype(str)) == "Convolution"]
+    assert len(convs) > 100
+    assert {node_stage(name, fused_from, stages) for name in convs} == {"backbone", "neck", "head"}
