@@ -1,0 +1,52 @@
+"""What the OpenVINO IR's graph holds beyond parity: hard-sigmoid gates as a multiply, add and clamp that the CPU
+plugin fuses into the conv before them, and every conv of a compiled IR attributed to a model stage by the
+profiler's per-stage split (through the layers a renamed fused node took in)."""
+
+import numpy as np
+import pytest
+
+pytest.importorskip("openvino", reason="OpenVINO not installed (pip install gnv2[openvino])")
+
+from export_helpers import one_torch_thread_per_module  # noqa: E402,F401 (autouse fixture)
+from gnv2.export import openvino as ov_export  # noqa: E402
+from gnv2.runtime import openvino_backend as ovb  # noqa: E402
+from test_openvino import export_ir, frames, gnv2_ir  # noqa: E402,F401 (fixtures)
+
+
+def test_hardsigmoid_gates_become_a_fusable_multiply_add_clamp():
+    import openvino as ov
+    import openvino.opset13 as ops
+
+    x = ops.parameter([1, 4, 1, 501], np.float32, name="x")
+    gate = ops.hard_sigmoid(x, np.float32(1 / 6), np.float32(0.5), name="gate")
+    model = ov.Model([ops.result(gate)], [x])
+    data = np.linspace(-8, 8, 4 * 501, dtype=np.float32).reshape(1, 4, 1, 501)
+    want = ov.Core().compile_model(model, "CPU", {"INFERENCE_PRECISION_HINT": "f32"})(data)[0]
+    assert ov_export.fusable_hardsigmoids(model) == 1
+    assert {op.get_type_name() for op in model.get_ordered_ops()} >= {"Multiply", "Add", "Clamp"}
+    assert "HardSigmoid" not in {op.get_type_name() for op in model.get_ordered_ops()}
+    got = ov.Core().compile_model(model, "CPU", {"INFERENCE_PRECISION_HINT": "f32"})(data)[0]
+    assert float(np.abs(got - want).max()) <= 1e-6
+    assert got.min() == 0.0 and got.max() == 1.0  # both flat parts exact
+
+
+def test_gnv2_ir_carries_its_five_se_gates_as_clamps(gnv2_ir):
+    xml, _, _, _ = gnv2_ir
+    ops = [op.get_type_name() for op in ovb.import_openvino().Core().read_model(str(xml)).get_ordered_ops()]
+    assert "HardSigmoid" not in ops and ops.count("Clamp") == 5  # blocks 3, 4, 9, 10, 11 (its parity: test_openvino.py)
+
+
+@pytest.mark.parametrize("int8", [False, True])
+def test_every_conv_of_the_ir_profiles_in_a_model_stage(int8, frames, tmp_path):
+    """Fused nodes the CPU plugin renames (GNV2's SE convs take in the gate's multiply as ``Multiply_N``)
+    keep their stage through the layers fused into them; only layout changes count as ``layout``."""
+    from gnv2.export.bench import layer_stages
+    from gnv2.export.stage_profile import node_stage, original_layers
+
+    xml, deploy, _, _ = export_ir("gnv2", tmp_path, int8=int8, frames=frames if int8 else None)
+    compiled = ovb.import_openvino().Core().compile_model(str(xml), "CPU")
+    fused_from, stages = original_layers(compiled), layer_stages(deploy)
+    convs = [op.get_friendly_name() for op in compiled.get_runtime_model().get_ordered_ops()
+             if str(op.get_rt_info()["layerType"].astype(str)) == "Convolution"]
+    assert len(convs) > 100
+    assert {node_stage(name, fused_from, stages) for name in convs} == {"backbone", "neck", "head"}
