@@ -21,11 +21,12 @@ def test_hardsigmoid_gates_become_a_fusable_multiply_add_clamp():
     gate = ops.hard_sigmoid(x, np.float32(1 / 6), np.float32(0.5), name="gate")
     model = ov.Model([ops.result(gate)], [x])
     data = np.linspace(-8, 8, 4 * 501, dtype=np.float32).reshape(1, 4, 1, 501)
-    want = ov.Core().compile_model(model, "CPU", {"INFERENCE_PRECISION_HINT": "f32"})(data)[0]
+    core = ov.Core()
+    want = ovb.compile_ir(core, model, threads=1)(data)[0]
     assert ov_export.fusable_hardsigmoids(model) == 1
-    assert {op.get_type_name() for op in model.get_ordered_ops()} >= {"Multiply", "Add", "Clamp"}
-    assert "HardSigmoid" not in {op.get_type_name() for op in model.get_ordered_ops()}
-    got = ov.Core().compile_model(model, "CPU", {"INFERENCE_PRECISION_HINT": "f32"})(data)[0]
+    types = {op.get_type_name() for op in model.get_ordered_ops()}
+    assert types >= {"Multiply", "Add", "Clamp"} and "HardSigmoid" not in types
+    got = ovb.compile_ir(core, model, threads=1)(data)[0]
     assert float(np.abs(got - want).max()) <= 1e-6
     assert got.min() == 0.0 and got.max() == 1.0  # both flat parts exact
 
@@ -33,7 +34,7 @@ def test_hardsigmoid_gates_become_a_fusable_multiply_add_clamp():
 def test_gnv2_ir_carries_its_five_se_gates_as_clamps(gnv2_ir):
     xml, _, _, _ = gnv2_ir
     ops = [op.get_type_name() for op in ovb.import_openvino().Core().read_model(str(xml)).get_ordered_ops()]
-    assert "HardSigmoid" not in ops and ops.count("Clamp") == 5  # blocks 3, 4, 9, 10, 11 (its parity: test_openvino.py)
+    assert "HardSigmoid" not in ops and ops.count("Clamp") == 5  # blocks 3, 4, 9, 10, 11 (parity: test_openvino)
 
 
 @pytest.mark.parametrize("int8", [False, True])
@@ -44,7 +45,7 @@ def test_every_conv_of_the_ir_profiles_in_a_model_stage(int8, frames, tmp_path):
     from gnv2.export.stage_profile import node_stage, original_layers
 
     xml, deploy, _, _ = export_ir("gnv2", tmp_path, int8=int8, frames=frames if int8 else None)
-    compiled = ovb.import_openvino().Core().compile_model(str(xml), "CPU")
+    compiled = ovb.compile_ir(ovb.import_openvino().Core(), str(xml), threads=1)
     fused_from, stages = original_layers(compiled), layer_stages(deploy)
     convs = [op.get_friendly_name() for op in compiled.get_runtime_model().get_ordered_ops()
              if str(op.get_rt_info()["layerType"].astype(str)) == "Convolution"]
