@@ -194,6 +194,28 @@ def fusable_hardsigmoids(model) -> int:
     return len(gates)
 
 
+def float_gates(model) -> int:
+    """Drop NNCF's FakeQuantize between a Sigmoid gate and the Multiply it feeds (``model``, in place): how many.
+
+    NNCF quantizes both inputs of an activation-times-activation Multiply, so each DFC gate (GhostNetV2's
+    full-map sigmoid) and CBAM's ended in a FakeQuantize that the CPU plugin fused into the conv before it as
+    a second post-op after the sigmoid. Without it the gate reaches the Multiply in float (its product is
+    still quantized for the next conv), one rounding fewer. Interleaved A/B of GNV2's INT8 IR with and
+    without it (AMD EPYC, Zen 5, 2 threads): at 320 0.980 / 0.985x with a BF16 rest (60 / 100 rounds) and
+    0.992x with an FP32 rest; at 640 0.984 / 0.982x."""
+    gates = []
+    for fq in model.get_ordered_ops():
+        if fq.get_type_name() != "FakeQuantize" or fq.input_value(0).get_node().get_type_name() != "Sigmoid":
+            continue
+        users = list(fq.output(0).get_target_inputs())
+        if users and all(u.get_node().get_type_name() == "Multiply" for u in users):
+            gates.append((fq.input_value(0), users))
+    for gate, users in gates:
+        for user in users:
+            user.replace_source_output(gate)
+    return len(gates)
+
+
 def save_ir(model, out):
     """``ov.save_model`` into a temp folder beside ``out``, fsync, then rename ``.bin`` and ``.xml`` into place."""
     ov = import_openvino()
@@ -245,5 +267,6 @@ def write_openvino(fp32_onnx, out, deploy, meta, imgsz, int8=False, frames=None,
             raise UserError("--int8 OpenVINO export needs calibration frames (give --data)")
         inputs = [as_input(f, imgsz) for f in frames]
         model = quantize(model, fp32_onnx, deploy, inputs, accuracy_aware, flags, log, keep_head_fp32)
+        float_gates(model)
     set_metadata(model, meta)
     return save_ir(model, out)
