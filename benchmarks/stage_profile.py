@@ -1,11 +1,13 @@
 """Where YOLOv8s' and GNV2's time goes, per runtime: backbone / neck / head ms, ms per GFLOP, and top operators.
 
     .venv/bin/python benchmarks/stage_profile.py [--models yolov8s gnv2] [--imgsz 320 640] [--threads 2] [--runs 20]
+        [--data ../shared/data/coco256/data.yaml]
 
 Each model is exported once per size (FP32 ONNX, and its OpenVINO IR where openvino is installed) and
 profiled with the runtime's own profiler: ONNX Runtime's kernel events (``gnv2.export.bench.op_profile``)
 and OpenVINO's per-layer perf counts at FP32 and, where the CPU computes BF16 natively, BF16
-(``gnv2.export.stage_profile``). Profiled runs are slower than plain ones (the profiler's own cost); the
+(``gnv2.export.stage_profile``); with ``--data``, also the OpenVINO INT8 IR (NNCF, calibrated on its images as
+``gnv2 export --format openvino-int8`` does), its float rest at each of those precisions. Profiled runs are slower than plain ones (the profiler's own cost); the
 stage shares and ms per GFLOP are what compare. Random weights: latency does not depend on them.
 """
 
@@ -28,7 +30,7 @@ from gnv2.utils.cpu import cpu_model, has_native_bf16  # noqa: E402
 from gnv2.utils.errors import UnsupportedError  # noqa: E402
 
 
-def profile_one(name, imgsz, threads, runs, workdir, log):
+def profile_one(name, imgsz, threads, runs, workdir, log, data=None):
     model = load_model(name).model
     stages = layer_stages(model)
     gflops = stage_gflops(model, imgsz, stages)
@@ -42,11 +44,16 @@ def profile_one(name, imgsz, threads, runs, workdir, log):
     except UnsupportedError as e:
         log(f"openvino skipped: {e}")
         return results
-    xml = export(model, "openvino", imgsz=imgsz, out=Path(workdir) / f"{name}-{imgsz}.xml", parity=False, log=quiet)
-    for precision in ("fp32", "bf16") if has_native_bf16() else ("fp32",):
-        ops, per_stage = openvino_profile(xml, x, stages, threads, precision, runs)
-        results.append(dict(model=name, imgsz=imgsz, runtime=f"openvino {precision}", stages=per_stage, ops=ops,
-                            gflops=gflops))
+    irs = {"openvino": export(model, "openvino", imgsz=imgsz, out=Path(workdir) / f"{name}-{imgsz}.xml",
+                              parity=False, log=quiet)}
+    if data:
+        irs["openvino-int8"] = export(model, "openvino-int8", imgsz=imgsz, data=data, parity=False, log=quiet,
+                                      out=Path(workdir) / f"{name}-{imgsz}-int8.xml")
+    for fmt, xml in irs.items():
+        for precision in ("fp32", "bf16") if has_native_bf16() else ("fp32",):
+            ops, per_stage = openvino_profile(xml, x, stages, threads, precision, runs)
+            runtime = f"{fmt} {precision}" + (" rest" if fmt.endswith("int8") else "")
+            results.append(dict(model=name, imgsz=imgsz, runtime=runtime, stages=per_stage, ops=ops, gflops=gflops))
     return results
 
 
@@ -56,6 +63,7 @@ def main():
     ap.add_argument("--imgsz", nargs="+", type=int, default=[320, 640])
     ap.add_argument("--threads", type=int, default=2)
     ap.add_argument("--runs", type=int, default=20)
+    ap.add_argument("--data", default=None, help="a dataset YAML: also profile the OpenVINO INT8 IR calibrated on it")
     ap.add_argument("--json", default=None, help="also write the results here")
     a = ap.parse_args()
     torch.set_num_threads(a.threads)
@@ -63,7 +71,7 @@ def main():
     with tempfile.TemporaryDirectory(prefix="gnv2_stage_") as tmp:
         for imgsz in a.imgsz:
             for name in a.models:
-                results += profile_one(name, imgsz, a.threads, a.runs, tmp, print)
+                results += profile_one(name, imgsz, a.threads, a.runs, tmp, print, a.data)
     print(f"CPU: {cpu_model()}; {a.threads} threads, batch 1, {a.runs} profiled frames")
     print(stage_table(results))
     print(op_lines(results))
