@@ -7,8 +7,9 @@ Each model is exported once per size (FP32 ONNX, and its OpenVINO IR where openv
 profiled with the runtime's own profiler: ONNX Runtime's kernel events (``gnv2.export.bench.op_profile``)
 and OpenVINO's per-layer perf counts at FP32 and, where the CPU computes BF16 natively, BF16
 (``gnv2.export.stage_profile``); with ``--data``, also the OpenVINO INT8 IR (NNCF, calibrated on its images as
-``gnv2 export --format openvino-int8`` does), its float rest at each of those precisions. Profiled runs are slower than plain ones (the profiler's own cost); the
-stage shares and ms per GFLOP are what compare. Random weights: latency does not depend on them.
+``gnv2 export --format openvino-int8`` does), its float rest at each of those precisions. Profiled runs are
+slower than plain ones (the profiler's own cost, per node); the stage shares and ms per GFLOP are what
+compare. Random weights: latency does not depend on them.
 """
 
 import argparse

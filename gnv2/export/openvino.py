@@ -200,7 +200,9 @@ def float_gates(model) -> int:
     NNCF quantizes both inputs of an activation-times-activation Multiply, so each DFC gate (GhostNetV2's
     full-map sigmoid) and CBAM's ended in a FakeQuantize that the CPU plugin fused into the conv before it as
     a second post-op after the sigmoid. Without it the gate reaches the Multiply in float (its product is
-    still quantized for the next conv), one rounding fewer. Interleaved A/B of GNV2's INT8 IR with and
+    still quantized for the next conv), one rounding fewer. An edit after NNCF (plain or accuracy-aware) because
+    its ignored scope drops all of a node's input quantizers: with the Multiply ignored, the Ghost concat went
+    BF16 and a requantizing node appeared before each cheap conv. Interleaved A/B of GNV2's INT8 IR with and
     without it (AMD EPYC, Zen 5, 2 threads): at 320 0.980 / 0.985x with a BF16 rest (60 / 100 rounds) and
     0.992x with an FP32 rest; at 640 0.984 / 0.982x."""
     gates = []
