@@ -3,7 +3,7 @@ fine-tune after each step; the work is gnv2.prune.prune()."""
 
 
 def add_arguments(p):
-    from gnv2.prune.graph import DEFAULT_IMPORTANCE, IMPORTANCES
+    from gnv2.prune.importance_names import DEFAULT_IMPORTANCE, IMPORTANCE_NAMES
 
     p.add_argument("--weights", required=True, help="the gnv2 .pt to prune (trained weights)")
     p.add_argument("--data", default=None,
@@ -11,7 +11,7 @@ def add_arguments(p):
     p.add_argument("--gflops", type=float, default=0.6, help="target: this ratio of the model's GFLOPs (default 0.6)")
     p.add_argument("--steps", type=int, default=2, help="pruning steps, each with its fine-tune (default 2)")
     p.add_argument("--epochs", type=int, default=1, help="fine-tune epochs after each step (default 1; 0: none)")
-    p.add_argument("--importance", default=DEFAULT_IMPORTANCE, choices=sorted(IMPORTANCES),
+    p.add_argument("--importance", default=DEFAULT_IMPORTANCE, choices=sorted(IMPORTANCE_NAMES),
                    help=f"channel importance (default {DEFAULT_IMPORTANCE}: L2 norm of each coupled group)")
     p.add_argument("--teacher", default="parent",
                    help="teacher of the fine-tunes: parent (the unpruned weights, default), a .pt, or none")

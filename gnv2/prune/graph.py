@@ -33,6 +33,7 @@ from torch import nn
 from gnv2.models.block import C2f
 from gnv2.models.conv import slice_conv2d
 from gnv2.prune.groups import indexed_groups
+from gnv2.prune.importance_names import DEFAULT_IMPORTANCE, IMPORTANCE_NAMES
 
 # modules pruned around, never inside (their forward hard-codes widths Torch-Pruning cannot rewrite)
 KEPT_WHOLE = ("Attention", "GhostConv", "GhostConvV2", "DFCAttention", "CBAM", "ChannelAttention",
@@ -48,7 +49,6 @@ IMPORTANCES = {
 }
 MAX_RETRACES = 8  # rows found mis-traced and kept whole, one re-trace each
 TRACE_IMGSZ = 128  # the dependency graph's example input: shapes only, so small is enough
-DEFAULT_IMPORTANCE = "l2"  # data-free and deterministic: a group's L2 norm over every coupled tensor
 
 
 def _cut_conv(conv_block, start, stop):
