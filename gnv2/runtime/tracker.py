@@ -25,7 +25,6 @@ first frame of a stream). Same inputs, same ids: nothing here is random, ids cou
 from dataclasses import dataclass
 
 import numpy as np
-from scipy.optimize import linear_sum_assignment
 
 from gnv2.utils.errors import UserError
 
@@ -92,6 +91,8 @@ def match(iou, same_class, min_iou):
     if len(rows) == len(cols) and (sub.sum(1) == 1).all() and (sub.sum(0) == 1).all():
         r, c = np.nonzero(sub)
         return rows[r], cols[c]
+    from scipy.optimize import linear_sum_assignment  # here, not at import: scipy.optimize took 0.7 s of every predict start-up
+
     cost = np.where(sub, 1.0 - iou[rows][:, cols], GATED)
     r, c = linear_sum_assignment(cost)
     keep = sub[r, c]
