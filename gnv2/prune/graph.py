@@ -33,7 +33,7 @@ from torch import nn
 from gnv2.models.block import C2f
 from gnv2.models.conv import slice_conv2d
 from gnv2.prune.groups import indexed_groups
-from gnv2.prune.importance_names import DEFAULT_IMPORTANCE, IMPORTANCE_NAMES
+from gnv2.prune.importance_names import DEFAULT_IMPORTANCE
 
 # modules pruned around, never inside (their forward hard-codes widths Torch-Pruning cannot rewrite)
 KEPT_WHOLE = ("Attention", "GhostConv", "GhostConvV2", "DFCAttention", "CBAM", "ChannelAttention",

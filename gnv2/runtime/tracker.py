@@ -91,7 +91,8 @@ def match(iou, same_class, min_iou):
     if len(rows) == len(cols) and (sub.sum(1) == 1).all() and (sub.sum(0) == 1).all():
         r, c = np.nonzero(sub)
         return rows[r], cols[c]
-    from scipy.optimize import linear_sum_assignment  # here, not at import: scipy.optimize took 0.7 s of every predict start-up
+    # imported here, not with the module: scipy.optimize took 0.7 s of every predict start-up
+    from scipy.optimize import linear_sum_assignment
 
     cost = np.where(sub, 1.0 - iou[rows][:, cols], GATED)
     r, c = linear_sum_assignment(cost)
