@@ -1,5 +1,6 @@
 """`gnv2 export --weights W --format onnx|onnx-opencv|onnx-fp16|onnx-int8|engine|openvino|openvino-int8`:
-write a file (the table of formats, gnv2.runtime.formats), check parity."""
+write a file (the table of formats, gnv2.runtime.formats), check parity. ``--int8`` / ``--half`` (``int8=true``,
+``half=true``) are the reference's way to ask for the INT8 / FP16 entry of a format."""
 
 
 def add_arguments(p):
@@ -9,6 +10,11 @@ def add_arguments(p):
     deploy = load_deploy_defaults()  # the deploy card's fallbacks, stated once
     p.add_argument("--weights", required=True, help="gnv2 .pt weights (or a zoo name for random weights)")
     p.add_argument("--format", default="onnx", choices=EXPORT_FORMATS, help="output format (default onnx)")
+    p.add_argument("--int8", action="store_true",
+                   help="the reference's int8=True: --format onnx / openvino write onnx-int8 / openvino-int8, an "
+                        "engine calibrates INT8 (on --data)")
+    p.add_argument("--half", action="store_true",
+                   help="the reference's half=True: --format onnx writes onnx-fp16 (an engine is FP16 anyway)")
     p.add_argument("--imgsz", type=int, default=None,
                    help=f"square input size (default: the training size, else {deploy['imgsz']})")
     p.add_argument("--batch", type=int, default=1, help="batch size of the graph (default 1)")
@@ -43,7 +49,7 @@ def run(args):
     path = export(args.weights, args.format, imgsz=args.imgsz, batch=args.batch, dynamic=args.dynamic,
                   opset=args.opset, nms=args.nms, data=args.data, out=args.out, conf=args.conf, iou=args.iou,
                   max_det=args.max_det, calib=args.calib, int8_keep_head=args.int8_keep_head,
-                  int8_weights=args.int8_weights,
+                  int8_weights=args.int8_weights, int8=args.int8, half=args.half,
                   parity=not args.no_parity, keep_on_parity_fail=args.keep_on_parity_fail)
     print(f"exported {path}")
     return 0

@@ -14,7 +14,7 @@ from gnv2.export.int8 import WEIGHT_BITS
 from gnv2.export.onnx import export_onnx
 from gnv2.export.opencv import opencv_model
 from gnv2.export.parity import ParityError, check_parity
-from gnv2.runtime.formats import EXPORT_FORMATS, call_with, export_formats, get_format, resolve
+from gnv2.runtime.formats import EXPORT_FORMATS, call_with, get_format, resolve, switched_format
 from gnv2.runtime.loader import load_model, model_card
 from gnv2.runtime.metadata import sidecar_path
 from gnv2.utils.checks import MAX_BATCH, check_count, check_out_file, check_out_not_in_sources
@@ -31,7 +31,7 @@ def default_out(model, weights, fmt):
 
 def export(model, format="onnx", imgsz=None, batch=1, dynamic=False, opset=17, nms=False, data=None, out=None,
            conf=None, iou=None, max_det=None, calib=None, int8_keep_head=None, int8_weights="auto", parity=True,
-           parity_images=4, progress=True, keep_on_parity_fail=False, log=print):
+           parity_images=4, progress=True, keep_on_parity_fail=False, int8=False, half=False, log=print):
     """Export ``model`` (DetectionModel, ``.pt`` path or zoo name) to ``format``; returns the written path.
 
     ``imgsz``, ``conf``, ``iou``, ``max_det`` left out are the model's deploy card's (its trained size and
@@ -40,10 +40,12 @@ def export(model, format="onnx", imgsz=None, batch=1, dynamic=False, opset=17, n
     parity; ``int8_keep_head`` keeps the head's last branch convs float in INT8 (True), quantizes them (False),
     or leaves it to the format's writer (None: ONNX INT8 keeps them, OpenVINO INT8 quantizes them, as the
     reference's NNCF export does); ``int8_weights`` is "8", "7" or "auto" (``gnv2.export.int8``: the one
-    closer to FP32 on this CPU).
+    closer to FP32 on this CPU). ``int8`` / ``half`` are the reference's switches: ``format`` with them names
+    the table's INT8 / FP16 entry (``gnv2.runtime.formats.switched_format``: onnx + int8 is onnx-int8), and an
+    engine given ``int8`` calibrates as with ``calib``.
     A file that fails its parity check is removed (ParityError, exit code 4) unless ``keep_on_parity_fail``.
     """
-    fmt = get_format(format, export_formats())
+    fmt = switched_format(format, int8=int8, half=half)
     batch = check_count(batch, "batch", 1, MAX_BATCH)
     if calib is not None:
         calib = check_count(calib, "calib", 1)
@@ -65,7 +67,7 @@ def export(model, format="onnx", imgsz=None, batch=1, dynamic=False, opset=17, n
                                          conf=card.conf, iou=card.iou, max_det=card.max_det, fmt=fmt.name,
                                          deploy_conf=card.saved_conf)
         if fmt.writer:
-            frames = calibration(fmt, data, calib)
+            frames = calibration(fmt, data, calib, int8)
             call_with(resolve(fmt.writer), fp32, out, deploy=deploy, meta=meta, imgsz=card.size, batch=batch,
                       dynamic=dynamic, int8=fmt.int8 or frames is not None, frames=frames,
                       weight_bits=int8_weights, progress=progress, log=log,
@@ -89,9 +91,9 @@ def require_runtime(fmt):
     fmt.require()
 
 
-def calibration(fmt, data, calib):
-    """Calibration frames for an INT8 format (or an engine given --calib); None for the others."""
-    if not (fmt.int8 or (fmt.name == "engine" and calib)):
+def calibration(fmt, data, calib, int8=False):
+    """Calibration frames for an INT8 format (or an engine given --calib or --int8); None for the others."""
+    if not (fmt.int8 or (fmt.name == "engine" and (calib or int8))):
         return None
     from gnv2.export.int8 import DEFAULT_CALIB, calibration_frames
 

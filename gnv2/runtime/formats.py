@@ -40,6 +40,7 @@ class Format:
     traced: bool = False  # the FP32 ONNX is traced straight to the output (its writer only adds a sidecar)
     precisions: tuple = ("fp32",)  # what its runtime can compute in on CPU (chosen at load: gnv2.utils.cpu)
     companions: tuple = ()  # suffixes of the files written beside it (an IR's .bin): removed with it
+    switches: tuple = ()  # (switch, entry): what the reference's int8=True / half=True ask for with this format
 
     @property
     def extension(self) -> str:
@@ -59,18 +60,23 @@ OPENVINO_INSTALL = "pip install 'gnv2[openvino]'"
 BF16 = ("fp32", "bf16")  # OpenVINO's INFERENCE_PRECISION_HINT
 FORMATS = {f.name: f for f in (
     Format("torch", ".pt", "gnv2.runtime.loader:open_torch"),
-    Format("onnx", ".onnx", ONNX_RUNNER, parity_tol=FP32_TOL, traced=True),
+    Format("onnx", ".onnx", ONNX_RUNNER, parity_tol=FP32_TOL, traced=True,
+           switches=(("int8", "onnx-int8"), ("half", "onnx-fp16"))),
     Format("onnx-opencv", "-opencv.onnx", ONNX_RUNNER, "gnv2.export.opencv:write_opencv",
            parity_tol=FP32_TOL, bench=False, traced=True),
-    Format("onnx-fp16", "-fp16.onnx", ONNX_RUNNER, "gnv2.export.fp16:convert_fp16"),
-    Format("onnx-int8", "-int8.onnx", ONNX_RUNNER, "gnv2.export.int8:quantize_int8", int8=True),
+    Format("onnx-fp16", "-fp16.onnx", ONNX_RUNNER, "gnv2.export.fp16:convert_fp16",
+           switches=(("half", "onnx-fp16"),)),
+    Format("onnx-int8", "-int8.onnx", ONNX_RUNNER, "gnv2.export.int8:quantize_int8", int8=True,
+           switches=(("int8", "onnx-int8"),)),
     Format("engine", ".engine", "gnv2.runtime.engine:EngineBackend", "gnv2.export.tensorrt:build_engine",
-           bench=False, needs="tensorrt", install="pip install tensorrt (and a CUDA GPU)"),
+           bench=False, needs="tensorrt", install="pip install tensorrt (and a CUDA GPU)",
+           switches=(("int8", "engine"), ("half", "engine"))),  # FP16 always; int8 calibrates it (exporter)
     Format("openvino", ".xml", OPENVINO_RUNNER, "gnv2.export.openvino:write_openvino",
            parity_tol=OPENVINO_FP32_TOL, needs="openvino", install=OPENVINO_INSTALL, precisions=BF16,
-           companions=(".bin",)),
+           companions=(".bin",), switches=(("int8", "openvino-int8"),)),
     Format("openvino-int8", "-int8.xml", OPENVINO_RUNNER, "gnv2.export.openvino:write_openvino", int8=True,
-           needs="openvino", install=OPENVINO_INSTALL, precisions=BF16, companions=(".bin",)),
+           needs="openvino", install=OPENVINO_INSTALL, precisions=BF16, companions=(".bin",),
+           switches=(("int8", "openvino-int8"),)),
 )}
 
 
@@ -90,6 +96,29 @@ def get_format(name, choices=None, flag="--format") -> Format:
     if name not in choices:
         raise UserError(f"{flag} {name!r}: choose one of {', '.join(choices)}")
     return FORMATS[name]
+
+
+def switched_format(name, int8=False, half=False) -> Format:
+    """The entry ``--format name`` with the reference's ``int8=True`` / ``half=True`` asks for: onnx + int8 is
+    onnx-int8, onnx + half onnx-fp16, openvino + int8 openvino-int8; an engine is built FP16 either way and
+    int8 calibrates it. A switch the format has no entry for is one error line saying why."""
+    fmt = get_format(name, export_formats())
+    asked = [s for s, on in (("int8", int8), ("half", half)) if on]
+    for switch in asked:
+        target = dict(fmt.switches).get(switch)
+        if target is None:
+            flags = " ".join(f"--{s}" for s in asked)
+            raise UserError(f"--format {name} {flags}: {_no_switch(fmt, switch)}")
+        fmt = FORMATS[target]
+    return fmt
+
+
+def _no_switch(fmt, switch) -> str:
+    if switch == "half" and "bf16" in fmt.precisions:  # OpenVINO: FP32 weights, the precision is the CPU's
+        return (f"{fmt.name} keeps FP32 weights and computes in {' or '.join(fmt.precisions)} by what the CPU "
+                "offers, chosen when the file is loaded (--precision to force); export it without --half")
+    having = [f.name for f in FORMATS.values() if switch in dict(f.switches)]
+    return f"{fmt.name} has no {'INT8' if switch == 'int8' else 'FP16'} variant (formats that do: {', '.join(having)})"
 
 
 def format_of_file(path) -> Format:
