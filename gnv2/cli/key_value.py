@@ -14,6 +14,12 @@ from gnv2.utils.defaults import load_defaults
 from gnv2.utils.yaml_io import BOOL_HINT, as_bool
 
 KEY_VALUE_COMMANDS = ("train", "val", "predict", "track", "export")
+# The reference's switches for what gnv2 always does (no flag): `save=true` is taken as said, `save=false` refused
+ALWAYS_ON = {
+    ("predict", "save"): "gnv2 predict always writes the annotated images or video and the detections' JSON to --out",
+    ("track", "save"): "gnv2 track always writes the annotated video and the tracks' JSON to --out",
+    ("export", "simplify"): "every ONNX export is simplified with onnxslim",
+}
 _KEY_VALUE = re.compile(r"^([A-Za-z_][A-Za-z0-9_-]*)=(.*)$", re.S)
 
 
@@ -94,6 +100,12 @@ def translate(argv, parser):
             expects_value = action is not None and action.nargs not in (0, "?")
             continue
         key, value = match.groups()
+        if (command, key) in ALWAYS_ON and key not in flags:
+            if as_bool(value) is not True:
+                raise KeyValueError(f"gnv2 {command}: error: {key}={value}: {ALWAYS_ON[command, key]}; it cannot "
+                                    f"be turned off, leave {key}= out")
+            expects_value = False
+            continue
         if key not in flags:
             known = sorted(k for k in flags if "-" not in k)
             near = difflib.get_close_matches(key, known, n=1, cutoff=0.6)

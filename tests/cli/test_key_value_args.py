@@ -26,6 +26,10 @@ def parsed(argv):
      ["predict", "--weights", "w.onnx", "--source", "rtsp://cam/live?user=a", "--conf", "0.4"]),
     (["export", "weights=w.pt", "format=onnx-int8", "dynamic=true", "no_parity=true", "nms=false"],
      ["export", "--weights", "w.pt", "--format", "onnx-int8", "--dynamic", "--no-parity"]),
+    # the reference's switches for what gnv2 always does are taken as said
+    (["predict", "model=w.onnx", "--source", "rtsp://cam/live?user=a", "save=True"],
+     ["predict", "--weights", "w.onnx", "--source", "rtsp://cam/live?user=a"]),
+    (["export", "weights=w.pt", "simplify=true", "int8=true"], ["export", "--weights", "w.pt", "--int8"]),
 ])
 def test_key_value_parses_like_the_flags(key_values, flags):
     got, want = parsed(key_values), parsed(flags)
@@ -39,6 +43,10 @@ def test_key_value_parses_like_the_flags(key_values, flags):
      "gnv2 val: error: unknown argument confidence=0.2; did you mean conf=?"),
     (["predict", "model=w.pt", "zzz=1"], "gnv2 predict: error: unknown argument zzz=1; `gnv2 predict --help` lists"),
     (["train", "data=d.yaml", "plots=maybe"], "gnv2 train: error: plots=maybe: plots is a switch; give plots=true"),
+    (["predict", "model=w.pt", "source=a.jpg", "save=false"],
+     "gnv2 predict: error: save=false: gnv2 predict always writes the annotated images or video"),
+    (["export", "weights=w.pt", "simplify=false"], "gnv2 export: error: simplify=false: every ONNX export is simplified"),
+    (["train", "data=d.yaml", "save=true"], "gnv2 train: error: unknown argument save=true"),  # only where it is so
 ])
 def test_unknown_or_bad_key_is_one_line_exit_2(argv, message, capsys):
     assert main(argv) == 2
