@@ -11,10 +11,12 @@ from gnv2.utils.defaults import load_defaults
 _MAIN = {
     "epochs": "total epochs", "imgsz": "train/val image size", "batch": "total batch size (over all ranks)",
     "device": "cpu, cuda, cuda:0 (default: cuda if available)", "workers": "dataloader workers per rank",
-    "seed": "random seed", "out": "folder for run folders (default runs/train)", "name": "run folder name",
+    "seed": "random seed", "out": "folder for run folders (--project, the reference's name, too)",
+    "name": "run folder name",
     "weights": "start from these weights (gnv2 or YOLOv8-reference .pt): every tensor whose name and shape match",
     "bf16_norm": "under BF16 autocast, BatchNorm in bf16 (the fastest step) or fp32 (nearer FP32 for yolov8n)",
 }
+_ALIASES = {"out": ("--project",)}  # the reference's flag for the same setting (val and predict say --project)
 
 
 def _value(text):
@@ -44,12 +46,12 @@ def add_arguments(parser):
                         help="continue a stopped run: its folder or last.pt (alone: newest run under --out)")
     hyp = parser.add_argument_group("hyper-parameters (defaults from configs/train/default.yaml)")
     for key, default in load_defaults().items():
-        flag = "--" + key.replace("_", "-")
+        flags = ("--" + key.replace("_", "-"), *_ALIASES.get(key, ()))
         if isinstance(default, bool):
-            hyp.add_argument(flag, dest=key, action=argparse.BooleanOptionalAction, default=None,
+            hyp.add_argument(*flags, dest=key, action=argparse.BooleanOptionalAction, default=None,
                              help=f"(default {default})")
         else:
-            hyp.add_argument(flag, dest=key, type=_value, default=None, metavar=key.upper(),
+            hyp.add_argument(*flags, dest=key, type=_value, default=None, metavar=key.upper(),
                              help=f"{_MAIN.get(key, key)} (default {default})")
 
 

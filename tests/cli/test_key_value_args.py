@@ -26,6 +26,7 @@ def parsed(argv):
      ["predict", "--weights", "w.onnx", "--source", "rtsp://cam/live?user=a", "--conf", "0.4"]),
     (["export", "weights=w.pt", "format=onnx-int8", "dynamic=true", "no_parity=true", "nms=false"],
      ["export", "--weights", "w.pt", "--format", "onnx-int8", "--dynamic", "--no-parity"]),
+    (["train", "data=d.yaml", "project=p", "name=n"], ["train", "--data", "d.yaml", "--out", "p", "--name", "n"]),
     # the reference's switches for what gnv2 always does are taken as said
     (["predict", "model=w.onnx", "--source", "rtsp://cam/live?user=a", "save=True"],
      ["predict", "--weights", "w.onnx", "--source", "rtsp://cam/live?user=a"]),
