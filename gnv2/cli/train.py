@@ -5,7 +5,7 @@ import os
 
 import yaml
 
-from gnv2.utils.defaults import load_defaults
+from gnv2.utils.defaults import TRAIN_KEY_ALIASES, load_defaults
 
 # flags with a short explanation; all other hyper-parameters get a generic help line
 _MAIN = {
@@ -16,7 +16,7 @@ _MAIN = {
     "weights": "start from these weights (gnv2 or YOLOv8-reference .pt): every tensor whose name and shape match",
     "bf16_norm": "under BF16 autocast, BatchNorm in bf16 (the fastest step) or fp32 (nearer FP32 for yolov8n)",
 }
-_ALIASES = {"out": ("--project",)}  # the reference's flag for the same setting (val and predict say --project)
+_ALIASES = {key: ("--" + alias,) for alias, key in TRAIN_KEY_ALIASES.items()}  # --project as val/predict say
 
 
 def _value(text):

@@ -9,7 +9,7 @@ from pathlib import Path
 
 from gnv2.utils.checks import (MAX_BATCH, MAX_COUNT, MAX_EPOCHS, MAX_IMGSZ, check_count, check_device, check_imgsz,
                                check_out_dir, check_positive, flag, shown)
-from gnv2.utils.defaults import load_defaults
+from gnv2.utils.defaults import TRAIN_KEY_ALIASES, load_defaults
 from gnv2.utils.errors import ConfigError
 from gnv2.utils.yaml_io import BOOL_HINT, LineDict, as_bool, at, read_mapping
 
@@ -30,9 +30,20 @@ def read_config_file(path) -> dict:
         cfg.pop(record, None)
     defaults = load_defaults()
     for key in cfg:
-        if key not in defaults and key not in ("model", "data"):
+        if key not in defaults and key not in ("model", "data") and key not in TRAIN_KEY_ALIASES:
             raise ConfigError(f"{at(cfg, key)}: unknown hyper-parameter {key!r}")
     return cfg
+
+
+def _key(layer, key, where):
+    """``key`` as the defaults name it (``project`` is ``out``); both names in one layer are refused."""
+    key = key.replace("-", "_")
+    name = TRAIN_KEY_ALIASES.get(key)
+    if name is None:
+        return key
+    if name in layer:
+        raise ConfigError(f"{where}: {key!r} is another name for {name!r}; give one of them")
+    return name
 
 
 def _number(value):
@@ -84,7 +95,8 @@ def given_keys(config_file=None, **overrides) -> set:
     keys = {k for k, v in overrides.items() if v is not None}
     if config_file:
         keys |= set(read_config_file(config_file))
-    return {k.replace("-", "_") for k in keys}
+    keys = {k.replace("-", "_") for k in keys}
+    return {TRAIN_KEY_ALIASES.get(k, k) for k in keys}
 
 
 def resolve_config(config_file=None, **overrides) -> dict:
@@ -98,7 +110,7 @@ def resolve_config(config_file=None, **overrides) -> dict:
     for source, layer in layers:
         for key, value in layer.items():
             where = at(layer, key) if isinstance(layer, LineDict) else source
-            key = key.replace("-", "_")
+            key = _key(layer, key, where)
             if key not in defaults and key not in ("model", "data"):
                 raise ConfigError(f"{where}: unknown hyper-parameter {key!r}")
             cfg[key] = _coerce(key, value, defaults.get(key), where)

@@ -10,6 +10,7 @@ import yaml
 
 DEFAULT_CONFIG = Path(__file__).resolve().parents[1] / "configs" / "train" / "default.yaml"
 DEPLOY_DEFAULTS = Path(__file__).resolve().parents[1] / "configs" / "deploy" / "defaults.yaml"
+TRAIN_KEY_ALIASES = {"project": "out"}  # the reference's name -> the training key (a flag, keyword or YAML key)
 
 
 def load_defaults() -> dict:

@@ -47,3 +47,20 @@ def test_help_lists_recipe_flags(flag, capsys):
     text = capsys.readouterr().out
     for f in ("--warmup-bias-lr", "--close-mosaic", "--save-period-iters", "--sync-bn", "--resume"):
         assert f in text
+
+
+def test_project_is_the_references_name_for_out_in_flags_keywords_and_yaml(tmp_path):
+    from gnv2.train.config import given_keys, resolve_config
+    from gnv2.utils.errors import ConfigError
+
+    assert build_parser().parse_args(["train", "--data", "d.yaml", "--project", "p"]).out == "p"
+    assert resolve_config(project="p")["out"] == "p" and "project" not in resolve_config(project="p")
+    cfg = tmp_path / "c.yaml"
+    cfg.write_text("epochs: 2\nproject: q\n")
+    assert resolve_config(cfg)["out"] == "q" and resolve_config(cfg, out="r")["out"] == "r"  # the flag wins
+    assert given_keys(cfg) == {"epochs", "out"}
+    with pytest.raises(ConfigError, match="'project' is another name for 'out'; give one of them"):
+        resolve_config(project="p", out="o")
+    cfg.write_text("out: a\nproject: b\n")
+    with pytest.raises(ConfigError, match=r"c.yaml:2: 'project' is another name for 'out'"):
+        resolve_config(cfg)
