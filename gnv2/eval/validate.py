@@ -17,6 +17,7 @@ from gnv2.datasets import build_dataloader, load_data_config
 from gnv2.eval.metrics import Evaluator, fitness
 from gnv2.eval.plots import save_metric_plots
 from gnv2.eval.run_figures import plot_val_batch
+from gnv2.runtime.device import check_placement
 from gnv2.runtime.loader import open_predictor
 from gnv2.runtime.nms import postprocess
 from gnv2.utils.boxes import scale_boxes
@@ -123,6 +124,8 @@ def validate_weights(weights, data, split="val", imgsz=None, batch=16, conf=None
     batch, workers = check_count(batch, "batch", 1, MAX_BATCH), check_count(workers, "workers", 0)
     out = check_out_dir(out) if (save_json or plots or save_metrics) else Path(out)
     device = torch.device(check_device(device) or ("cuda" if torch.cuda.is_available() else "cpu"))
+    if half and isinstance(weights, (str, Path)):  # FP16 is a .pt-on-CUDA option: refused elsewhere, as predict
+        check_placement(weights, str(device), half=True)  # does, rather than scored in FP32 under its name
     data_cfg = load_data_config(data)
     predictor, names, size, end2end = open_predictor(weights, device, imgsz)
     if list(data_cfg["names"]) != names:

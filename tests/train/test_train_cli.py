@@ -64,3 +64,18 @@ def test_project_is_the_references_name_for_out_in_flags_keywords_and_yaml(tmp_p
     cfg.write_text("out: a\nproject: b\n")
     with pytest.raises(ConfigError, match=r"c.yaml:2: 'project' is another name for 'out'"):
         resolve_config(cfg)
+
+
+def test_val_half_on_a_cpu_is_refused_as_predict_refuses_it(tmp_path, capsys, tiny_data):
+    import torch
+
+    from gnv2.models import build_model
+    from gnv2.models.io import save_weights
+
+    if torch.cuda.is_available():
+        pytest.skip("the CPU refusal of --half is for machines without CUDA")
+    weights = save_weights(build_model("yolov8n", nc=2, names=["person", "cow"]), tmp_path / "two.pt")
+    # before, --half was dropped without a word on a CPU and FP32 metrics were printed for it
+    assert main(["val", "--weights", str(weights), "--data", str(tiny_data), "--half", "--out", str(tmp_path / "v")]) == 3
+    err = capsys.readouterr().err.strip()
+    assert err.count("\n") == 0 and "needs a CUDA device" in err and not (tmp_path / "v").exists()
