@@ -35,13 +35,16 @@ def read_config_file(path) -> dict:
     return cfg
 
 
-def _key(layer, key, where):
-    """``key`` as the defaults name it (``project`` is ``out``); both names in one layer are refused."""
+def canonical_key(key) -> str:
+    """``key`` as the defaults name it: ``close-mosaic`` is ``close_mosaic``, ``project`` is ``out``."""
     key = key.replace("-", "_")
-    name = TRAIN_KEY_ALIASES.get(key)
-    if name is None:
-        return key
-    if name in layer:
+    return TRAIN_KEY_ALIASES.get(key, key)
+
+
+def _key(layer, key, where):
+    """``canonical_key(key)``; an alias given beside the name it stands for, in one layer, is refused."""
+    name = canonical_key(key)
+    if key.replace("-", "_") in TRAIN_KEY_ALIASES and name in layer:
         raise ConfigError(f"{where}: {key!r} is another name for {name!r}; give one of them")
     return name
 
@@ -95,8 +98,7 @@ def given_keys(config_file=None, **overrides) -> set:
     keys = {k for k, v in overrides.items() if v is not None}
     if config_file:
         keys |= set(read_config_file(config_file))
-    keys = {k.replace("-", "_") for k in keys}
-    return {TRAIN_KEY_ALIASES.get(k, k) for k in keys}
+    return {canonical_key(k) for k in keys}
 
 
 def resolve_config(config_file=None, **overrides) -> dict:
