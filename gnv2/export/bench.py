@@ -7,6 +7,9 @@ round visits the runners in its own order (a shuffle seeded by ``ORDER_SEED``: t
 because a runner pays for whatever the one before it leaves spinning: of two equal OpenVINO IRs of YOLOv8s
 (gnv2's and the reference's) timed after the torch model in a fixed order, the one right after torch took
 1.14x the other's time, 0.86x with the two swapped (AMD EPYC, Zen 5, 2 threads, libgomp's default spin).
+The rows a ratio compares (one size and format: every model, gnv2's file and the reference's) are visited
+back to back (``comparison_group``), and the summary quotes each ratio of medians with the median of its
+per-round ratios: a round of a 320 + 640 bench lasts seconds, over which a shared host's load drifts.
 The CLI also shortens OpenMP's spin before torch loads for ``bench`` and ``profile``
 (``gnv2.train.shorten_openmp_spin``), as it does for training.
 Latency is the model call on a letterboxed real frame (preprocessing and NMS excluded, they are the
@@ -128,26 +131,37 @@ def bench_variants(formats, precision=None, flags=None, log=print):
     return variants
 
 
-def round_orders(keys, runs, seed=ORDER_SEED):
+def round_orders(keys, runs, seed=ORDER_SEED, group=None):
     """The order each of ``runs`` rounds visits ``keys`` in: a seeded shuffle per round, so no runner always
-    follows the same one (and pays for what that one leaves spinning), and every run repeats the orders."""
-    rng, keys = random.Random(seed), list(keys)
-    return [rng.sample(keys, len(keys)) for _ in range(runs)]
+    follows the same one (and pays for what that one leaves spinning), and every run repeats the orders.
+    Keys with one ``group(key)`` are visited one after another (in a shuffled order of their own), so the
+    runners a ratio compares meet the same load: a whole round of a 320 and 640 bench is seconds long."""
+    rng, groups = random.Random(seed), {}
+    for key in keys:
+        groups.setdefault(group(key) if group else key, []).append(key)
+    members = list(groups.values())
+    return [[k for g in rng.sample(members, len(members)) for k in rng.sample(g, len(g))] for _ in range(runs)]
 
 
-def time_round_robin(runners, inputs, runs, warmup, seed=ORDER_SEED):
+def time_round_robin(runners, inputs, runs, warmup, seed=ORDER_SEED, group=None):
     """{key: list of seconds} (in ``runners``' order) with every runner called once per round, each round in
     its own seeded order (``round_orders``)."""
     for key, run in runners.items():
         for _ in range(warmup):
             run(inputs[key])
     times = {key: [] for key in runners}
-    for order in round_orders(runners, runs, seed):
+    for order in round_orders(runners, runs, seed, group):
         for key in order:
             t = time.perf_counter()
             runners[key](inputs[key])
             times[key].append(time.perf_counter() - t)
     return times
+
+
+def comparison_group(key):
+    """Rows a ratio compares, timed back to back: one image size and format, gnv2's file and the
+    reference's (``ref-`` rows), every model."""
+    return key[2], key[1].removeprefix("ref-")
 
 
 def bench(models, imgsz, formats=("torch", "onnx", "onnx-int8"), threads=None, runs=50, warmup=5, calib=32,
@@ -181,7 +195,7 @@ def bench(models, imgsz, formats=("torch", "onnx", "onnx-int8"), threads=None, r
                 for key in [k for k in refs if k[0] == spec and k[2] == size]:
                     runners[key], inputs[key] = refs[key], x.numpy()
                     info[key] = (gflops, key[1].partition(":")[2] or None, "reference")
-        times = time_round_robin(runners, inputs, int(runs), int(warmup))
+        times = time_round_robin(runners, inputs, int(runs), int(warmup), group=comparison_group)
         rows = [summarise(key, t, *info[key], threads) for key, t in times.items()]
         if profile:
             for row, (key, runner) in zip(rows, runners.items()):
@@ -251,7 +265,8 @@ def summarise(key, seconds, gflops, precision, source, threads):
     stats = latency_stats(seconds)
     return {"model": key[0], "format": key[1], "imgsz": int(key[2]), "precision": precision, "source": source,
             "threads": threads, **stats, "gflops": round(float(gflops), 3),
-            "achieved_gflops": round(gflops / (stats["median_ms"] / 1e3), 2)}
+            "achieved_gflops": round(gflops / (stats["median_ms"] / 1e3), 2),
+            "round_ms": [round(t * 1e3, 3) for t in seconds]}  # per round, for the paired ratios
 
 
 LAYER_NAME = re.compile(r"^/layers\.(\d+)/")
@@ -314,17 +329,28 @@ def fastest(rows):
     return best
 
 
+def paired_ratio(a, b):
+    """Median and quartiles of ``a``'s time over ``b``'s, round by round (each round's two calls met the same
+    load), e.g. ' (per round: 1.01, IQR 0.98-1.04)'; '' where the rows carry no rounds of equal count."""
+    ra, rb = a.get("round_ms"), b.get("round_ms")
+    if not ra or not rb or len(ra) != len(rb):
+        return ""
+    q1, q2, q3 = np.percentile(np.asarray(ra) / np.asarray(rb), [25, 50, 75])
+    return f" (per round: {q2:.2f}, IQR {q1:.2f}-{q3:.2f})"
+
+
 def format_summary(rows):
     """The lines under the table: the fastest format per model and size, each model's best over the first
-    model's best, and each gnv2 format over the reference's own file of the same format and precision."""
+    model's best, and each gnv2 format over the reference's own file of the same format and precision; each
+    ratio of medians with the median of its per-round ratios beside it."""
     best, lines = fastest(rows), []
     first = rows[0]["model"] if rows else None
     for (size, model), r in best.items():
         line = f"fastest {model} @ {size}: {r['format']} {r['median_ms']:.1f} ms"
         base = best.get((size, first))
         if model != first and base:
-            line += (f"; best-format ratio {model} / {first} = {r['median_ms'] / base['median_ms']:.2f} "
-                     f"({r['format']} vs {base['format']})")
+            line += (f"; best-format ratio {model} / {first} = {r['median_ms'] / base['median_ms']:.2f}"
+                     f"{paired_ratio(r, base)} ({r['format']} vs {base['format']})")
         lines.append(line)
     ours = {(r["imgsz"], r["model"], r["format"]): r for r in rows if r.get("source", "gnv2") == "gnv2"}
     for r in rows:
@@ -332,7 +358,8 @@ def format_summary(rows):
             mine = ours.get((r["imgsz"], r["model"], r["format"][len("ref-"):]))
             if mine:
                 lines.append(f"{r['model']} @ {r['imgsz']}: gnv2 {mine['format']} {mine['median_ms']:.1f} ms / reference "
-                             f"{r['format']} {r['median_ms']:.1f} ms = {mine['median_ms'] / r['median_ms']:.2f}")
+                             f"{r['format']} {r['median_ms']:.1f} ms = {mine['median_ms'] / r['median_ms']:.2f}"
+                             f"{paired_ratio(mine, r)}")
     return "\n".join(lines)
 
 

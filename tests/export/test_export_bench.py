@@ -57,3 +57,31 @@ def test_bench_cli_rows_table_and_json(tmp_path, capsys):
     assert format_table(rows) in stdout
     assert "yolov8n onnx-int8: QLinearConv" in stdout  # where the time goes, per op type
     assert "    by stage: " in stdout and " backbone " in stdout
+
+
+def test_compared_rows_are_timed_back_to_back_and_paired_per_round():
+    from gnv2.export.bench import comparison_group, format_summary
+
+    keys = [(m, f, s) for s in (320, 640) for m in ("yolov8s", "gnv2") for f in ("onnx", "openvino:bf16")]
+    keys += [("yolov8s", "ref-openvino:bf16", s) for s in (320, 640)]
+    orders = round_orders(keys, 20, group=comparison_group)
+    assert all(sorted(o) == sorted(keys) for o in orders)
+    for o in orders:  # each (size, format) group's rows sit together, in orders of their own
+        spans = {}
+        for i, k in enumerate(o):
+            spans.setdefault(comparison_group(k), []).append(i)
+        assert all(ix == list(range(ix[0], ix[0] + len(ix))) for ix in spans.values())
+    assert len({tuple(o) for o in orders}) > 1
+
+    def row(model, fmt, rounds, source="gnv2"):
+        return {"model": model, "format": fmt, "imgsz": 320, "source": source, "round_ms": rounds,
+                "median_ms": sorted(rounds)[len(rounds) // 2]}
+
+    # load that drifts 2x between rounds: the medians disagree (2.00), the rounds do not (1.00)
+    ours = row("yolov8s", "openvino:bf16", [10, 10, 20, 20, 20])
+    ref = row("yolov8s", "ref-openvino:bf16", [10, 10, 10, 20, 20], source="reference")
+    gnv2 = row("gnv2", "openvino:bf16", [9, 9, 9, 18, 18])
+    text = format_summary([ours, gnv2, ref])
+    assert "gnv2 openvino:bf16 20.0 ms / reference ref-openvino:bf16 10.0 ms = 2.00 (per round: 1.00, IQR 1.00-1.00)" in text
+    assert "best-format ratio gnv2 / yolov8s = 0.45 (per round: 0.90, IQR 0.90-0.90)" in text
+    assert "per round" not in format_summary([dict(ours, round_ms=None), dict(ref, round_ms=None)])
