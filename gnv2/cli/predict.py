@@ -75,6 +75,8 @@ def add_source_arguments(p, out):
                         "else fp32; fp32 forces FP32")
     p.add_argument("--max-frames", type=int, default=None,
                    help="stop after N frames (images of a folder); default: all, or until Ctrl-C on a live source")
+    p.add_argument("--vid-stride", type=int, default=1, metavar="N",
+                   help="keep every N-th frame of a video or live source (the rest are skipped undecoded; default 1)")
     p.add_argument("--reconnect", type=int, default=5,
                    help="tries to reopen a live source that stops delivering, waits doubling from 0.5 s (default 5; 0: none)")
     p.add_argument("--credentials-env", metavar="VAR", default=None,
@@ -95,7 +97,7 @@ def source_settings(args):
     quiet_process(args.verbose)
     return dict(conf=args.conf, iou=args.iou, max_det=args.max_det, threads=args.threads, imgsz=args.imgsz,
                 precision=args.precision,
-                max_frames=args.max_frames, reconnect=args.reconnect,
+                max_frames=args.max_frames, reconnect=args.reconnect, vid_stride=args.vid_stride,
                 credentials=credentials_from(args.credentials_env, args.credentials_file),
                 log=f"{args.out}/videoio.log" if args.verbose else None)
 

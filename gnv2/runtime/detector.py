@@ -194,7 +194,7 @@ class Detector:
         return Tracks(tracked, dets, rects_mask(rects, np.shape(frame)), rects, float(t), self.names)
 
     def stream(self, source, classes=DYNAMIC_CLASSES, dilate=8, max_frames=None, reconnect=5, backoff=0.5,
-               timeout=10.0, track=False, credentials=None, log=None):
+               timeout=10.0, track=False, credentials=None, log=None, vid_stride=1):
         """A ``StreamResult`` per frame of ``source`` (anything ``--source`` takes, or a FrameReader), as
         frames come: ``for r in det.stream(0): slam.track(r.frame, r.mask)``.
 
@@ -203,11 +203,13 @@ class Detector:
         with a warning (a model with none of the default ones gives empty masks); naming one is an error.
         ``track=True`` tracks the frames with a tracker of this stream's own (``frame_time`` clocks them)
         and gives each result its ``Tracks`` and their mask. ``credentials`` (``"user:password"`` or a pair,
-        e.g. from ``os.environ``) join a stream URL only when it opens; ``log``: a file for OpenCV's lines.
+        e.g. from ``os.environ``) join a stream URL only when it opens; ``log``: a file for OpenCV's lines;
+        ``vid_stride`` keeps every N-th frame of a video or live source (the index stays the source's).
         """
         known = mask_classes(classes, self.names, self.warned)
         reader = source if isinstance(source, FrameReader) else FrameReader(source, reconnect, backoff, timeout,
-                                                                            credentials=credentials, log=log)
+                                                                            credentials=credentials, log=log,
+                                                                            vid_stride=vid_stride)
         tracker = ByteTracker(self.tracker.config) if track else None
         with reader:
             for index, name, frame, seconds in reader.frames(max_frames):

@@ -194,7 +194,7 @@ def predict_stream(detector, reader, out, features=None, max_frames=None, report
     """
     source = reader.source
     stem = safe_name(source.stem)
-    video = VideoFile(out / f"{stem}.mp4", reader.fps)
+    video = VideoFile(out / f"{stem}.mp4", reader.out_fps)
     sink = JsonLines(out / f"{stem}.jsonl") if source.live else JsonList(out / f"{stem}.json")
     report, total = report or Report(out), stream_total(reader, max_frames)
 
@@ -213,7 +213,7 @@ def predict_stream(detector, reader, out, features=None, max_frames=None, report
 
 def stream_total(reader, max_frames):
     """The frames a progress bar expects: the file's count, ``max_frames``, the smaller; None for neither."""
-    return min([n for n in (reader.total, max_frames) if n], default=None)
+    return min([n for n in (reader.kept_total, max_frames) if n], default=None)
 
 
 def write_stream(results, render, video, sink, total=None, desc="predict", bar=True):
@@ -285,7 +285,7 @@ def check_out(source, out) -> Path:
 def predict(weights, source, out=None, conf=None, iou=None, max_det=None, threads=None, imgsz=None,
             features=None, nfeatures=1000, max_frames=None, reconnect=5, credentials=None, log=None,
             classes=None, agnostic=False, device=None, half=False, save_txt=False, save_conf=False,
-            project="runs/predict", name="exp", exist_ok=False, echo=None, precision=None):
+            project="runs/predict", name="exp", exist_ok=False, echo=None, precision=None, vid_stride=1):
     """What ``gnv2 predict`` does: check the source and the output folder, load ``weights`` once, run, save;
     the records.
 
@@ -296,11 +296,12 @@ def predict(weights, source, out=None, conf=None, iou=None, max_det=None, thread
     ``echo`` (e.g. ``print``) gets a line per image or frame and the closing speed line.
     ``features="orb"`` splits each frame's ORB keypoints (``nfeatures`` of them) by the dynamic mask;
     ``reconnect`` bounds the reopening tries of a live source that drops (0: none); ``credentials`` and
-    ``log`` are FrameReader's (a URL's user:password kept apart; OpenCV's and FFmpeg's lines). The records are also
+    ``log`` are FrameReader's (a URL's user:password kept apart; OpenCV's and FFmpeg's lines), as is ``vid_stride``
+    (every N-th frame of a video or live source; the annotated video at fps / N). The records are also
     returned, so a days-long live run grows by one small record a frame: a robot loops ``Detector.stream``.
     """
     out = predict_folder(out, project, name, exist_ok)
-    reader = FrameReader(source, reconnect=reconnect, credentials=credentials, log=log)
+    reader = FrameReader(source, reconnect=reconnect, credentials=credentials, log=log, vid_stride=vid_stride)
     if max_frames is not None:
         check_count(max_frames, "max_frames", 1)
     check_out(reader.source, out)

@@ -208,12 +208,19 @@ class FrameReader:
     source that stops delivering; a try that opens but yields no frame counts as failed, so a source
     that accepts connections and sends nothing still ends. ``credentials`` (``"user:password"`` or a
     pair) join a URL only when it opens; ``log`` (a file) collects OpenCV's and FFmpeg's own lines,
-    redacted, which are otherwise dropped. ``sleep`` is a parameter for tests.
+    redacted, which are otherwise dropped. ``vid_stride`` keeps every N-th frame of a video or live source
+    (the others are grabbed, not decoded); a kept frame keeps its index in the source, so its time is
+    still index / fps, and ``out_fps`` is the rate of the frames kept. ``sleep`` is a parameter for tests.
     """
 
     def __init__(self, source, reconnect=5, backoff=0.5, timeout=10.0, sleep=time.sleep, credentials=None,
-                 log=None):
+                 log=None, vid_stride=1):
         self.source = source if isinstance(source, Source) else classify_source(source)
+        self.vid_stride = check_count(vid_stride, "vid_stride", 1)
+        if self.vid_stride > 1 and self.source.kind in ("image", "folder"):
+            raise UserError(f"--vid-stride {self.vid_stride}: {safe_name(self.source.given)} is an image "
+                            f"{'folder' if self.source.kind == 'folder' else 'file'}; the stride skips the frames of a "
+                            "video or live source (use --max-frames to stop early)")
         self.reconnect = check_count(reconnect, "reconnect", 0)
         self.backoff, self.timeout = check_positive(backoff, "backoff"), check_positive(timeout, "timeout")
         self.sleep, self.log = sleep, quiet_log(log)
@@ -228,6 +235,16 @@ class FrameReader:
             count = self.cap.get(cv2.CAP_PROP_FRAME_COUNT)
             self.total = int(count) if count and count > 0 else None
         return self
+
+    @property
+    def out_fps(self):
+        """Frames per second of the frames yielded (a video written from them plays in the source's time)."""
+        return self.fps / self.vid_stride
+
+    @property
+    def kept_total(self):
+        """How many frames a finite source yields (every ``vid_stride``-th of ``total``); None when unknown."""
+        return None if self.total is None else -(-self.total // self.vid_stride)
 
     def close(self):
         if self.cap is not None:
@@ -270,13 +287,21 @@ class FrameReader:
             if frame is not None:
                 failed = 0
                 yield index, self.source.frame_name(index), frame, time.time()
-                index += 1
+                index += 1 + self.skip()
                 continue
             if not self.source.live or (self.total is not None and index >= self.total):
                 return  # a file's (or a finite stream's) end, not a drop
             if not self.reopen(index, failed):
                 return
             failed += 1
+
+    def skip(self):
+        """Grab (without decoding) the ``vid_stride - 1`` frames after a kept one; how many there were."""
+        skipped = 0
+        with self.log():
+            while skipped < self.vid_stride - 1 and self.cap.grab():
+                skipped += 1
+        return skipped
 
     def reopen(self, frames_read, failed):
         """One reopening try after a failed read (reported in one line); False when the tries are spent."""

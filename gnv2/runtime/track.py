@@ -96,7 +96,7 @@ def track_frames(detector, reader, out, max_frames=None, classes=DYNAMIC_CLASSES
     Ctrl-C closes both with every finished frame in them and raises StreamInterrupted with the records.
     """
     stem = safe_name(reader.source.stem)
-    video, sink = VideoFile(out / f"{stem}.mp4", reader.fps), JsonLines(out / f"{stem}.jsonl")
+    video, sink = VideoFile(out / f"{stem}.mp4", reader.out_fps), JsonLines(out / f"{stem}.jsonl")
     results = detector.stream(reader, classes, dilate, max_frames, track=True)
     return write_stream(results, lambda r: (draw_tracks(r.frame, r.tracks), track_record(r)), video, sink,
                         stream_total(reader, max_frames), desc="track")
@@ -104,12 +104,12 @@ def track_frames(detector, reader, out, max_frames=None, classes=DYNAMIC_CLASSES
 
 def track(weights, source, out="runs/track", conf=None, iou=None, max_det=None, threads=None, imgsz=None,
           max_frames=None, reconnect=5, credentials=None, log=None, track_high=None, track_low=None,
-          track_buffer=None, mask_hold=None, precision=None):
+          track_buffer=None, mask_hold=None, precision=None, vid_stride=1):
     """What ``gnv2 track`` does: check the settings, the source and ``out``, load ``weights`` once, track,
     save; the records (a robot loops ``Detector.stream(source, track=True)`` instead). The source settings
     are ``predict``'s; ``track_*`` and ``mask_hold`` are ``tracker_config``'s."""
     config = tracker_config(track_high, track_low, track_buffer, mask_hold)
-    reader = FrameReader(source, reconnect=reconnect, credentials=credentials, log=log)
+    reader = FrameReader(source, reconnect=reconnect, credentials=credentials, log=log, vid_stride=vid_stride)
     max_frames = None if max_frames is None else check_count(max_frames, "max_frames", 1)
     out = check_out(reader.source, out)
     detector = Detector(weights, conf=conf, iou=iou, max_det=max_det, threads=threads, imgsz=imgsz, tracker=config,

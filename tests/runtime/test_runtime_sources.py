@@ -91,6 +91,36 @@ def test_predict_reads_a_video_file_frame_by_frame(finder, tmp_path, capsys):
     assert video_frames(tmp_path / "o" / "clip.mp4") == 3
 
 
+def test_vid_stride_keeps_every_nth_frame_with_its_own_index(finder, tmp_path, capsys):
+    video = write_video(tmp_path / "clip.avi", 10)
+    code, out, err = run_cli(["predict", "--weights", finder, "--source", video, "--out", tmp_path / "o",
+                              "vid_stride=3"], capsys)
+    assert code == 0, err
+    records = json.loads((tmp_path / "o" / "clip.json").read_text())
+    assert [r["frame"] for r in records] == [0, 3, 6, 9]
+    for r in records:  # each record is the frame it names, not the next one read
+        check_frame_record(r, r["frame"], f"clip.avi#{r['frame']}")
+    written = cv2.VideoCapture(str(tmp_path / "o" / "clip.mp4"))
+    assert written.get(cv2.CAP_PROP_FPS) == pytest.approx(10 / 3, rel=0.01)  # plays in the source's time
+    written.release()
+    assert video_frames(tmp_path / "o" / "clip.mp4") == 4
+    reader = FrameReader(video, vid_stride=4).open()
+    assert (reader.kept_total, reader.out_fps) == (3, 2.5)
+    reader.close()
+    tracked = list(Detector(finder).stream(video, track=True, vid_stride=4))
+    assert [(r.index, r.tracks.t) for r in tracked] == [(0, 0.0), (4, 0.4), (8, 0.8)]  # the tracker's clock: index / fps
+
+
+def test_vid_stride_on_images_and_below_one_is_one_line(finder, tmp_path, capsys):
+    cv2.imwrite(str(tmp_path / "f.png"), frame(0))
+    code, _, err = run_cli(["predict", "--weights", finder, "--source", tmp_path, "--out", tmp_path / "o",
+                            "--vid-stride", "2"], capsys)
+    assert code != 0 and len(err.strip().splitlines()) == 1
+    assert "--vid-stride 2: " in err and "is an image folder" in err
+    with pytest.raises(UserError, match="--vid-stride 0: must be >= 1"):
+        FrameReader(write_video(tmp_path / "c.avi", 1), vid_stride=0)
+
+
 @needs_ffmpeg
 def test_predict_reads_an_http_mjpeg_stream(finder, tmp_path, capsys):
     with MjpegCamera([None]) as camera:
