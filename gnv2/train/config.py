@@ -7,6 +7,7 @@ not a silently ignored setting.
 import math
 from pathlib import Path
 
+from gnv2.train.freeze import freeze_value
 from gnv2.utils.checks import (MAX_BATCH, MAX_COUNT, MAX_EPOCHS, MAX_IMGSZ, check_count, check_device, check_imgsz,
                                check_out_dir, check_positive, flag, shown)
 from gnv2.utils.defaults import TRAIN_KEY_ALIASES, load_defaults
@@ -68,6 +69,8 @@ def _coerce(key, value, default, source):
     if value is None:
         return value
     source = f"{source}: " if source != "override" else ""  # a flag or keyword argument speaks for itself
+    if key == "freeze":  # the one key that takes a list: a count of rows or the rows themselves
+        return freeze_value(value, f"{source}{flag(key)}")
     if isinstance(value, (dict, list, tuple, set)):
         raise ConfigError(f"{source}{flag(key)} must be a single value, got {shown(value)}")
     if default is None:

@@ -14,6 +14,7 @@ import torch
 
 from gnv2.models.ckpt_checks import check_state, is_int, is_number, kind
 from gnv2.train.checkpoint import rng_state
+from gnv2.train.freeze import freeze_layers, freeze_value
 from gnv2.train.optim import build_optimizer, build_scheduler
 from gnv2.utils.errors import CheckpointError, ConfigError
 
@@ -123,7 +124,8 @@ def _check_counters(ckpt, epochs):
 
 def check_resume_state(ckpt, path, model):
     """Every field ``--resume`` restores from ``ckpt`` (already a checked gnv2 weights file whose 'model' fits
-    ``model``, built from its config): config, counters, train_model, optimizer, scheduler, rng."""
+    ``model``, built from its config): config, counters, train_model, optimizer, scheduler, rng. The rows the
+    run froze are frozen in ``model`` first: its optimizer holds only the others."""
     config = ckpt["config"]
     try:
         if not (isinstance(config.get("model"), str) and isinstance(config.get("data"), str)
@@ -132,6 +134,7 @@ def check_resume_state(ckpt, path, model):
         _check_counters(ckpt, config["epochs"])
         check_state(ckpt["train_model"], model.state_dict(), path, "train_model")
         same_kind(ckpt["train_model"], model.state_dict(), "train_model")
+        freeze_layers(model, freeze_value(config.get("freeze"), "freeze"))
         optimizer = build_optimizer(model, config.get("optimizer", "SGD"), 0.01, 0.9, 0.0)
         scheduler = build_scheduler(optimizer, config["epochs"], 0.01)  # adds initial_lr to the groups
         _check_optimizer(ckpt["optimizer"], optimizer)

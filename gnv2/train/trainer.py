@@ -32,6 +32,7 @@ from gnv2.train.config import resolved_paths
 from gnv2.train.early_stop import EarlyStop
 from gnv2.train.ema import ModelEMA, unwrap
 from gnv2.train.distill import build_distiller
+from gnv2.train.freeze import describe_freeze, freeze_layers
 from gnv2.train.loss import build_loss
 from gnv2.train.kernel_choice import apply_kernels, describe, kernel_set, use_layout_views
 from gnv2.train.row_view import describe_row_view
@@ -96,6 +97,8 @@ class Trainer:
         model = self._build_model(resumed)
         if self.dist.is_main:  # versions, device, 'summary: N layers, P parameters, G gradients, F GFLOPs'
             print_start_up(model, self.cfg["model"], self.device, self.cfg["imgsz"])
+            if describe_freeze(*self.frozen):
+                tqdm.write(describe_freeze(*self.frozen))
         self.distiller = build_distiller(self.cfg, model, self.names, self.device, self._path("teacher"))  # --teacher
         self._build_loaders(data)
         self._resolve_auto_settings(model)
@@ -136,6 +139,7 @@ class Trainer:
         # no trained tensors to start from: not a module or a .pt, nothing to transfer (optimizer auto's lr0)
         self.from_scratch = not (resumed or starts_trained(self.model_arg, self.cfg["weights"]))
         model = model.to(self.device).train()
+        self.frozen = freeze_layers(model, self.cfg["freeze"])  # before the optimizer: it takes what has a gradient
         if self.cuda and self.cfg["channels_last"]:
             model = model.to(memory_format=torch.channels_last)
         return model
