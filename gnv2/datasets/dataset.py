@@ -42,7 +42,7 @@ class YoloDataset(Dataset):
     """Images of a YOLO-layout split with their labels; items follow the dataset-item contract."""
 
     def __init__(self, images, names, imgsz, augment=False, hyp=None, seed=0, cache_dir=None,
-                 check_workers=None, cache="none", cache_copies=1, memo_images=0, memo_copies=1):
+                 check_workers=None, cache="none", cache_copies=1, memo_images=0, memo_copies=1, fraction=1.0):
         images = list(images)
         if not images:
             raise DataError("no images given to the dataset")
@@ -57,6 +57,8 @@ class YoloDataset(Dataset):
         good = [r for r in records if r.ok]
         if not good:
             raise DataError(f"none of the {len(records)} images is usable; run `gnv2 data check`")
+        self.available = len(good)
+        good = good[:max(1, round(len(good) * float(fraction)))]  # the first ones, in the set's order (the reference's)
         self.files = [r.image for r in good]
         self.shapes = np.array([r.shape for r in good], np.int64).reshape(-1, 2)  # (h, w) originals
         self.labels = [r.rows for r in good]

@@ -109,18 +109,19 @@ def _init_worker(_worker_id):
 
 def build_dataloader(images, names, imgsz, batch, augment: bool, hyp: dict = None, workers: int = 0,
                      shuffle: bool = None, seed: int = 0, rank: int = 0, world_size: int = 1,
-                     cache_dir=None, cache="none") -> DataLoader:
+                     cache_dir=None, cache="none", fraction=1.0) -> DataLoader:
     """A DataLoader over ``images`` yielding batch dicts; ``loader.dataset`` is the YoloDataset.
 
     augment=True: mosaic + affine + HSV + flips (train); False: letterbox only (val). ``shuffle``
     defaults to ``augment``. With world_size > 1 each rank reads its DistributedSampler share. ``cache``
-    (auto | ram | none) keeps the decoded images in RAM (gnv2.datasets.image_cache).
+    (auto | ram | none) keeps the decoded images in RAM (gnv2.datasets.image_cache); ``fraction`` keeps the
+    first share of the usable images (at least one).
     """
     workers = max(0, min(int(workers), os.cpu_count() or 1, batch))
     # a mosaic reads 4 images per sample: without the cache each process keeps its last 8 batches' decodes
     dataset = YoloDataset(images, names, imgsz=imgsz, augment=augment, hyp=hyp, seed=seed, cache_dir=cache_dir,
                           cache=cache, cache_copies=world_size, memo_images=MEMO_BATCHES * batch if augment else 0,
-                          memo_copies=world_size * max(workers, 1))
+                          memo_copies=world_size * max(workers, 1), fraction=fraction)
     shuffle = augment if shuffle is None else shuffle
     if world_size > 1:
         base = DistributedSampler(dataset, num_replicas=world_size, rank=rank, shuffle=shuffle, seed=seed)

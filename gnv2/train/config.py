@@ -148,6 +148,8 @@ def _check(cfg):
     check_positive(cfg["lr0"], "lr0")
     check_positive(cfg["o2o_cls_lr"], "o2o_cls_lr")
     check_positive(cfg["backbone_lr"], "backbone_lr")
+    if not 0 < cfg["fraction"] <= 1:
+        raise ConfigError(f"fraction {cfg['fraction']:g}: the share of the training images to train on, in (0, 1]")
     check_out_dir(cfg["out"])
 
 

@@ -179,7 +179,12 @@ class Trainer:
         workers = min(cfg["workers"], max((os.cpu_count() or 1) // world, 1))
         common = dict(hyp=cfg, workers=workers, seed=cfg["seed"], cache_dir=self._path("cache_dir"), cache=cfg["cache"])
         self.train_loader = build_dataloader(data["train"], self.names, cfg["imgsz"], self.batch, augment=True,
-                                             shuffle=True, rank=self.dist.rank, world_size=world, **common)
+                                             shuffle=True, rank=self.dist.rank, world_size=world,
+                                             fraction=cfg["fraction"], **common)
+        train_set = self.train_loader.dataset
+        if cfg["fraction"] < 1 and self.dist.is_main:
+            tqdm.write(f"fraction {cfg['fraction']:g}: training on the first {len(train_set)} of {train_set.available} "
+                       f"images (validation on all of its split)")
         self.val_loader = None
         if self.dist.is_main:  # only rank 0 validates
             self.val_loader = build_dataloader(data["val"], self.names, cfg["imgsz"], self.batch * 2,

@@ -11,6 +11,7 @@ seed: 0                # same seed on CPU -> same losses
 deterministic: true    # deterministic algorithms where torch offers them
 weights: null          # start from these weights (a gnv2 .pt or a YOLOv8-reference checkpoint): every tensor whose
                        # name (layer by layer, backbone and head each from their first row) and shape match is copied
+fraction: 1.0          # train on the first share of the training images (in the set's order; validation keeps all)
 freeze: null           # rows that keep their starting weights: N = the first N rows (10: YOLOv8's backbone; 1: a
                        # GhostNetV2 / timm backbone row), or a list [0, 1, 2]; their BatchNorm statistics still update
 out: runs/train        # run folders are written under this folder
