@@ -20,6 +20,12 @@ ALWAYS_ON = {
     ("track", "save"): "gnv2 track always writes the annotated video and the tracks' JSON to --out",
     ("export", "simplify"): "every ONNX export is simplified with onnxslim",
 }
+# ... and for what it never does: `show=false` is taken as said, `show=true` refused with the reason
+ALWAYS_OFF = {
+    ("predict", "show"): "gnv2 opens no windows (opencv-python-headless has none); the annotated frames are written "
+                         "to --out",
+    ("track", "show"): "gnv2 opens no windows (opencv-python-headless has none); the annotated video is written to --out",
+}
 _KEY_VALUE = re.compile(r"^([A-Za-z_][A-Za-z0-9_-]*)=(.*)$", re.S)
 
 
@@ -104,6 +110,12 @@ def translate(argv, parser):
             if as_bool(value) is not True:
                 raise KeyValueError(f"gnv2 {command}: error: {key}={value}: {ALWAYS_ON[command, key]}; it cannot "
                                     f"be turned off, leave {key}= out")
+            expects_value = False
+            continue
+        if (command, key) in ALWAYS_OFF and key not in flags:
+            if as_bool(value) is not False:
+                raise KeyValueError(f"gnv2 {command}: error: {key}={value}: {ALWAYS_OFF[command, key]}; leave {key}= "
+                                    f"out")
             expects_value = False
             continue
         if key not in flags:

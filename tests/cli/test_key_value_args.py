@@ -31,6 +31,11 @@ def parsed(argv):
     (["predict", "model=w.onnx", "--source", "rtsp://cam/live?user=a", "save=True"],
      ["predict", "--weights", "w.onnx", "--source", "rtsp://cam/live?user=a"]),
     (["export", "weights=w.pt", "simplify=true", "int8=true"], ["export", "--weights", "w.pt", "--int8"]),
+    # ... and for what it never does (no windows), the reference's default
+    (["track", "model=w.onnx", "--source", "rtsp://cam/live?user=a", "show=False", "vid_stride=2"],
+     ["track", "--weights", "w.onnx", "--source", "rtsp://cam/live?user=a", "--vid-stride", "2"]),
+    (["train", "data=d.yaml", "freeze=[0,1]", "fraction=0.5"], ["train", "--data", "d.yaml", "--freeze", "[0, 1]",
+                                                                "--fraction", "0.5"]),
 ])
 def test_key_value_parses_like_the_flags(key_values, flags):
     got, want = parsed(key_values), parsed(flags)
@@ -48,6 +53,8 @@ def test_key_value_parses_like_the_flags(key_values, flags):
      "gnv2 predict: error: save=false: gnv2 predict always writes the annotated images or video"),
     (["export", "weights=w.pt", "simplify=false"], "gnv2 export: error: simplify=false: every ONNX export is simplified"),
     (["train", "data=d.yaml", "save=true"], "gnv2 train: error: unknown argument save=true"),  # only where it is so
+    (["predict", "model=w.pt", "source=a.jpg", "show=true"],
+     "gnv2 predict: error: show=true: gnv2 opens no windows (opencv-python-headless has none); the annotated frames"),
 ])
 def test_unknown_or_bad_key_is_one_line_exit_2(argv, message, capsys):
     assert main(argv) == 2
