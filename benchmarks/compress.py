@@ -224,6 +224,7 @@ def main():
         table.append(dict(row=name, params=count_params(model), gflops=round(count_gflops(model, 640), 2),
                           latency=lat, latency_ms=lat[sizes[0]]["ms"],
                           mAP50=mean_std([maps[name, i][0] for i in range(len(runs))]),
+                          mAP50_seeds=[maps[name, i][0] for i in range(len(runs))],
                           mAP50_95=mean_std([maps[name, i][1] for i in range(len(runs))]),
                           wall_s=mean_std([t for _, t in runs])))
     print(f"CPU: {cpu_model()}; {len(a.seeds)} seed(s); {a.images} synth images at {a.imgsz} px, batch {a.batch}, "
@@ -257,6 +258,12 @@ def targets_note(table):
         gain = 100 * (kd[0] - alone[0])
         print(f"target distilled >= +2 pt mAP50 beyond 2x std: {model} {gain:+.1f} pt (std {100 * alone[1]:.1f} / "
               f"{100 * kd[1]:.1f} pt)")
+        # the same seed starts both runs from the same weights and image order: the gain seed by seed, and its std
+        seeds = rows[f"{model} alone"]["mAP50_seeds"], rows[f"{model} distilled"]["mAP50_seeds"]
+        pairs = [100 * (k - a) for a, k in zip(*seeds)]
+        if len(pairs) > 1:
+            print(f"    seed by seed: {' / '.join(f'{p:+.1f}' for p in pairs)} pt, {statistics.mean(pairs):+.1f} +- "
+                  f"{statistics.stdev(pairs):.1f} pt")
     for pruned, parent in (("yolov8s pruned", "teacher yolov8s"), ("gnv2 pruned", "gnv2 alone")):
         p = next(r for name, r in rows.items() if name.startswith(pruned))
         q = rows[parent]

@@ -75,4 +75,5 @@ def describe_freeze(rows, count):
         if row != prev + 1:
             ranges.append(str(start) if start == prev else f"{start}-{prev}")
             start = row
-    return f"freeze: row{'s' if len(rows) > 1 else ''} {', '.join(ranges)} ({count:,} parameters) keep their starting weights"
+    rows_text = f"row{'s' if len(rows) > 1 else ''} {', '.join(ranges)}"
+    return f"freeze: {rows_text} ({count:,} parameters) keep their starting weights"

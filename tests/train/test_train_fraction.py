@@ -19,7 +19,8 @@ def test_fraction_trains_on_the_first_share_and_validates_on_all(tiny_data, tmp_
     whole = trainer_for(tiny_data, tmp_path / "a")
     part = trainer_for(tiny_data, tmp_path / "b", fraction=0.25)
     full, first = whole.train_loader.dataset, part.train_loader.dataset
-    assert len(full) == 32 and first.files == full.files[:8] and all((a == b).all() for a, b in zip(first.labels, full.labels[:8]))
+    assert len(full) == 32 and first.files == full.files[:8]
+    assert all((a == b).all() for a, b in zip(first.labels, full.labels[:8]))
     assert len(part.train_loader) == 2  # batch 4
     assert part.val_loader.dataset.files == whole.val_loader.dataset.files
     assert "fraction 0.25: training on the first 8 of 32 images (validation on all of its split)" in \
