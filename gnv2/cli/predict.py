@@ -76,7 +76,8 @@ def add_source_arguments(p, out):
     p.add_argument("--max-frames", type=int, default=None,
                    help="stop after N frames (images of a folder); default: all, or until Ctrl-C on a live source")
     p.add_argument("--vid-stride", type=int, default=1, metavar="N",
-                   help="keep every N-th frame of a video or live source (the rest are skipped undecoded; default 1)")
+                   help="keep every N-th frame of a video or live source (the rest skipped undecoded), every N-th "
+                        "image of a folder (default 1)")
     p.add_argument("--reconnect", type=int, default=5,
                    help="tries to reopen a live source that stops delivering, waits doubling from 0.5 s (default 5; 0: none)")
     p.add_argument("--credentials-env", metavar="VAR", default=None,

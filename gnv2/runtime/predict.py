@@ -262,7 +262,7 @@ def predict_source(detector, source, out, features=None, max_frames=None, reconn
     max_frames = None if max_frames is None else check_count(max_frames, "max_frames", 1)
     out = check_out(reader.source, out)
     if reader.source.kind in ("image", "folder"):
-        paths = list(reader.source.paths[:max_frames])
+        paths = list(reader.source.paths[::reader.vid_stride][:max_frames])
         folder = Path(reader.source.given) if reader.source.kind == "folder" else None
         return predict_images(detector, paths, out, skip_unreadable=folder is not None, features=features,
                               root=folder, report=report)

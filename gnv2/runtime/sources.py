@@ -208,19 +208,16 @@ class FrameReader:
     source that stops delivering; a try that opens but yields no frame counts as failed, so a source
     that accepts connections and sends nothing still ends. ``credentials`` (``"user:password"`` or a
     pair) join a URL only when it opens; ``log`` (a file) collects OpenCV's and FFmpeg's own lines,
-    redacted, which are otherwise dropped. ``vid_stride`` keeps every N-th frame of a video or live source
-    (the others are grabbed, not decoded); a kept frame keeps its index in the source, so its time is
-    still index / fps, and ``out_fps`` is the rate of the frames kept. ``sleep`` is a parameter for tests.
+    redacted, which are otherwise dropped. ``vid_stride`` keeps every N-th frame (a video's or live
+    source's others are grabbed, not decoded; a folder's every N-th image, an image sequence as SLAM data
+    sets store them); a kept frame keeps its index in the source, so its time is still index / fps, and
+    ``out_fps`` is the rate of the frames kept. ``sleep`` is a parameter for tests.
     """
 
     def __init__(self, source, reconnect=5, backoff=0.5, timeout=10.0, sleep=time.sleep, credentials=None,
                  log=None, vid_stride=1):
         self.source = source if isinstance(source, Source) else classify_source(source)
         self.vid_stride = check_count(vid_stride, "vid_stride", 1)
-        if self.vid_stride > 1 and self.source.kind in ("image", "folder"):
-            raise UserError(f"--vid-stride {self.vid_stride}: {safe_name(self.source.given)} is an image "
-                            f"{'folder' if self.source.kind == 'folder' else 'file'}; the stride skips the frames of a "
-                            "video or live source (use --max-frames to stop early)")
         self.reconnect = check_count(reconnect, "reconnect", 0)
         self.backoff, self.timeout = check_positive(backoff, "backoff"), check_positive(timeout, "timeout")
         self.sleep, self.log = sleep, quiet_log(log)
@@ -269,6 +266,8 @@ class FrameReader:
     def image_frames(self):
         """Each image of an image or folder source; a folder's unreadable file is skipped with one warning."""
         for index, path in enumerate(self.source.paths):
+            if index % self.vid_stride:
+                continue
             try:
                 frame = read_image(path)
             except ImageDecodeError as e:

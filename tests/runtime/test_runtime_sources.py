@@ -111,14 +111,23 @@ def test_vid_stride_keeps_every_nth_frame_with_its_own_index(finder, tmp_path, c
     assert [(r.index, r.tracks.t) for r in tracked] == [(0, 0.0), (4, 0.4), (8, 0.8)]  # the tracker's clock: index / fps
 
 
-def test_vid_stride_on_images_and_below_one_is_one_line(finder, tmp_path, capsys):
-    cv2.imwrite(str(tmp_path / "f.png"), frame(0))
-    code, _, err = run_cli(["predict", "--weights", finder, "--source", tmp_path, "--out", tmp_path / "o",
-                            "--vid-stride", "2"], capsys)
-    assert code != 0 and len(err.strip().splitlines()) == 1
-    assert "--vid-stride 2: " in err and "is an image folder" in err
+def test_vid_stride_takes_every_nth_image_of_a_folder(finder, tmp_path, capsys):
+    """An image sequence (how SLAM data sets store a recording) is strided as a video is, indices kept."""
+    frames = tmp_path / "seq"
+    frames.mkdir()
+    for i in range(7):
+        cv2.imwrite(str(frames / f"{i:06d}.png"), frame(i))
+    code, _, err = run_cli(["predict", "--weights", finder, "--source", frames, "--out", tmp_path / "o",
+                            "--vid-stride", "3"], capsys)
+    assert code == 0, err
+    assert sorted(p.name for p in (tmp_path / "o").glob("*.json")) == ["000000.json", "000003.json", "000006.json"]
+    for i in (0, 3, 6):  # each one the detections of its own image
+        record = json.loads((tmp_path / "o" / f"{i:06d}.json").read_text())
+        check_frame_record(dict(record, frame=i), i, record["image"])
+    tracked = list(Detector(finder).stream(frames, track=True, vid_stride=3))
+    assert [(r.index, r.tracks.t) for r in tracked] == [(0, 0.0), (3, 0.12), (6, 0.24)]  # a folder: 25 FPS
     with pytest.raises(UserError, match="--vid-stride 0: must be >= 1"):
-        FrameReader(write_video(tmp_path / "c.avi", 1), vid_stride=0)
+        FrameReader(frames, vid_stride=0)
 
 
 @needs_ffmpeg
