@@ -15,6 +15,8 @@ _MAIN = {
     "name": "run folder name",
     "weights": "start from these weights (gnv2 or YOLOv8-reference .pt): every tensor whose name and shape match",
     "bf16_norm": "under BF16 autocast, BatchNorm in bf16 (the fastest step) or fp32 (nearer FP32 for yolov8n)",
+    "freeze": "rows that keep their starting weights: N (the first N; 10 = YOLOv8's backbone) or a list, [0,1,2]",
+    "fraction": "train on the first share of the training images, in (0, 1] (validation keeps its split)",
 }
 _ALIASES = {key: ("--" + alias,) for alias, key in TRAIN_KEY_ALIASES.items()}  # --project as val/predict say
 
