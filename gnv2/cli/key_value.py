@@ -14,17 +14,17 @@ from gnv2.utils.defaults import load_defaults
 from gnv2.utils.yaml_io import BOOL_HINT, as_bool
 
 KEY_VALUE_COMMANDS = ("train", "val", "predict", "track", "export")
-# The reference's switches for what gnv2 always does (no flag): `save=true` is taken as said, `save=false` refused
-ALWAYS_ON = {
-    ("predict", "save"): "gnv2 predict always writes the annotated images or video and the detections' JSON to --out",
-    ("track", "save"): "gnv2 track always writes the annotated video and the tracks' JSON to --out",
-    ("export", "simplify"): "every ONNX export is simplified with onnxslim",
-}
-# ... and for what it never does: `show=false` is taken as said, `show=true` refused with the reason
-ALWAYS_OFF = {
-    ("predict", "show"): "gnv2 opens no windows (opencv-python-headless has none); the annotated frames are written "
-                         "to --out",
-    ("track", "show"): "gnv2 opens no windows (opencv-python-headless has none); the annotated video is written to --out",
+# The reference's switches for what gnv2 always (True) or never (False) does, which no flag sets: said the way
+# gnv2 works (`save=true`, `show=false`) they are taken, said the other way they are one line with the reason
+FIXED_SWITCHES = {
+    ("predict", "save"): (True, "gnv2 predict always writes the annotated images or video and the detections' JSON "
+                                "to --out"),
+    ("track", "save"): (True, "gnv2 track always writes the annotated video and the tracks' JSON to --out"),
+    ("export", "simplify"): (True, "every ONNX export is simplified with onnxslim"),
+    ("predict", "show"): (False, "gnv2 opens no windows (opencv-python-headless has none); the annotated frames "
+                                 "are written to --out"),
+    ("track", "show"): (False, "gnv2 opens no windows (opencv-python-headless has none); the annotated video is "
+                               "written to --out"),
 }
 _KEY_VALUE = re.compile(r"^([A-Za-z_][A-Za-z0-9_-]*)=(.*)$", re.S)
 
@@ -106,16 +106,11 @@ def translate(argv, parser):
             expects_value = action is not None and action.nargs not in (0, "?")
             continue
         key, value = match.groups()
-        if (command, key) in ALWAYS_ON and key not in flags:
-            if as_bool(value) is not True:
-                raise KeyValueError(f"gnv2 {command}: error: {key}={value}: {ALWAYS_ON[command, key]}; it cannot "
-                                    f"be turned off, leave {key}= out")
-            expects_value = False
-            continue
-        if (command, key) in ALWAYS_OFF and key not in flags:
-            if as_bool(value) is not False:
-                raise KeyValueError(f"gnv2 {command}: error: {key}={value}: {ALWAYS_OFF[command, key]}; leave {key}= "
-                                    f"out")
+        if (command, key) in FIXED_SWITCHES and key not in flags:
+            state, reason = FIXED_SWITCHES[command, key]
+            if as_bool(value) is not state:
+                raise KeyValueError(f"gnv2 {command}: error: {key}={value}: {reason}; it cannot be turned "
+                                    f"{'off' if state else 'on'}, leave {key}= out")
             expects_value = False
             continue
         if key not in flags:
