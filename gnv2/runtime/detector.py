@@ -204,7 +204,7 @@ class Detector:
         ``track=True`` tracks the frames with a tracker of this stream's own (``frame_time`` clocks them)
         and gives each result its ``Tracks`` and their mask. ``credentials`` (``"user:password"`` or a pair,
         e.g. from ``os.environ``) join a stream URL only when it opens; ``log``: a file for OpenCV's lines;
-        ``vid_stride`` keeps every N-th frame of a video or live source (the index stays the source's).
+        ``vid_stride`` keeps every N-th frame (or image of a folder); the index stays the source's.
         """
         known = mask_classes(classes, self.names, self.warned)
         reader = source if isinstance(source, FrameReader) else FrameReader(source, reconnect, backoff, timeout,

@@ -262,7 +262,7 @@ def predict_source(detector, source, out, features=None, max_frames=None, reconn
     max_frames = None if max_frames is None else check_count(max_frames, "max_frames", 1)
     out = check_out(reader.source, out)
     if reader.source.kind in ("image", "folder"):
-        paths = list(reader.source.paths[::reader.vid_stride][:max_frames])
+        paths = [path for _, path in reader.kept_images()[:max_frames]]
         folder = Path(reader.source.given) if reader.source.kind == "folder" else None
         return predict_images(detector, paths, out, skip_unreadable=folder is not None, features=features,
                               root=folder, report=report)
@@ -297,7 +297,7 @@ def predict(weights, source, out=None, conf=None, iou=None, max_det=None, thread
     ``features="orb"`` splits each frame's ORB keypoints (``nfeatures`` of them) by the dynamic mask;
     ``reconnect`` bounds the reopening tries of a live source that drops (0: none); ``credentials`` and
     ``log`` are FrameReader's (a URL's user:password kept apart; OpenCV's and FFmpeg's lines), as is ``vid_stride``
-    (every N-th frame of a video or live source; the annotated video at fps / N). The records are also
+    (every N-th frame or image of the source; an annotated video at fps / N). The records are also
     returned, so a days-long live run grows by one small record a frame: a robot loops ``Detector.stream``.
     """
     out = predict_folder(out, project, name, exist_ok)

@@ -263,11 +263,13 @@ class FrameReader:
             if max_frames is not None and count >= max_frames:
                 return  # before reading another: a live source would block for it
 
+    def kept_images(self):
+        """(index, path) of the images an image or folder source yields: every ``vid_stride``-th, indices kept."""
+        return list(enumerate(self.source.paths))[::self.vid_stride]
+
     def image_frames(self):
-        """Each image of an image or folder source; a folder's unreadable file is skipped with one warning."""
-        for index, path in enumerate(self.source.paths):
-            if index % self.vid_stride:
-                continue
+        """Each kept image of an image or folder source; a folder's unreadable file is skipped with one warning."""
+        for index, path in self.kept_images():
             try:
                 frame = read_image(path)
             except ImageDecodeError as e:

@@ -97,8 +97,9 @@ class Trainer:
         model = self._build_model(resumed)
         if self.dist.is_main:  # versions, device, 'summary: N layers, P parameters, G gradients, F GFLOPs'
             print_start_up(model, self.cfg["model"], self.device, self.cfg["imgsz"])
-            if describe_freeze(*self.frozen):
-                tqdm.write(describe_freeze(*self.frozen))
+            frozen = describe_freeze(*self.frozen)
+            if frozen:
+                tqdm.write(frozen)
         self.distiller = build_distiller(self.cfg, model, self.names, self.device, self._path("teacher"))  # --teacher
         self._build_loaders(data)
         self._resolve_auto_settings(model)
